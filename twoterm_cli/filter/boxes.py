@@ -1,0 +1,115 @@
+"""An analytic geometry provider for axis-aligned boxes.
+
+It implements the geometry-query protocol exactly (signed box-box distance),
+so it serves as the reference in tests and benchmarks, and as a provider for
+a perception system that reports the payload and busbars as boxes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned box: centre (3,) and half-extents (3,), metres."""
+
+    center: tuple[float, float, float]
+    half: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        c = np.asarray(self.center, dtype=float)
+        h = np.asarray(self.half, dtype=float)
+        if c.shape != (3,) or h.shape != (3,) or not np.isfinite(c).all() or not np.isfinite(h).all():
+            raise ValueError(f"box centre and half-extents must be finite 3-vectors, got {self.center!r}, {self.half!r}")
+        if (h < 0).any():
+            raise ValueError(f"box half-extents must be >= 0, got {self.half!r}")
+
+
+def box_distance(centers: np.ndarray, half: np.ndarray, other_center: np.ndarray, other_half: np.ndarray) -> np.ndarray:
+    """Return (K,) signed distances (metres) from boxes at ``centers`` (K, 3) to one other box.
+
+    Positive: Euclidean gap. Negative: penetration depth along the axis of
+    least overlap. Zero half-extents make the other box a point.
+    """
+    gap = np.abs(centers - other_center) - (half + other_half)
+    outside = np.linalg.norm(np.maximum(gap, 0.0), axis=1)
+    inside = gap.max(axis=1)
+    return np.where(inside > 0.0, outside, inside)
+
+
+@dataclass
+class BoxWorld:
+    """A payload box, battery modules as pairs of terminal boxes, and other obstacles.
+
+    ``modules[m]`` is module m's two terminals. The midpoint region is the
+    point midway between a pair's centres; the gap region is the box between
+    the pair's inner faces along their dominant axis, as wide as the wider
+    terminal across it. Contact is a clearance <= 0 to any terminal or obstacle.
+    """
+
+    payload: Box
+    modules: list[tuple[Box, Box]]
+    obstacles: list[Box] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if not self.modules:
+            raise ValueError("BoxWorld needs at least one module")
+        self._pc = np.asarray(self.payload.center, dtype=float)
+        self._ph = np.asarray(self.payload.half, dtype=float)
+        self._terms = [
+            [(np.asarray(t.center, float), np.asarray(t.half, float)) for t in pair] for pair in self.modules
+        ]
+        self._mid = [0.5 * (a[0] + b[0]) for a, b in self._terms]
+        self._gaps = [self._gap_box(a, b) for a, b in self._terms]
+        self._obst = [(np.asarray(o.center, float), np.asarray(o.half, float)) for o in self.obstacles]
+
+    @staticmethod
+    def _gap_box(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        axis = int(np.argmax(np.abs(b[0] - a[0])))
+        lo_box, hi_box = (a, b) if a[0][axis] < b[0][axis] else (b, a)
+        inner_lo = lo_box[0][axis] + lo_box[1][axis]
+        inner_hi = hi_box[0][axis] - hi_box[1][axis]
+        center = 0.5 * (a[0] + b[0])
+        half = np.maximum(a[1], b[1]).copy()
+        center[axis] = 0.5 * (inner_lo + inner_hi)
+        half[axis] = max(0.0, 0.5 * (inner_hi - inner_lo))
+        return center, half
+
+    @property
+    def n_modules(self) -> int:
+        return len(self.modules)
+
+    def moved(self, offset: np.ndarray) -> "BoxWorld":
+        """Return the same world with the payload displaced by ``offset`` (metres)."""
+        c = self._pc + np.asarray(offset, dtype=float)
+        return BoxWorld(Box(tuple(c), self.payload.half), self.modules, self.obstacles)
+
+    def _centers(self, offsets: np.ndarray) -> np.ndarray:
+        return self._pc[None, :] + np.asarray(offsets, dtype=float).reshape(-1, 3)
+
+    def terminal_clearances(self, offsets: np.ndarray) -> np.ndarray:
+        c = self._centers(offsets)
+        out = np.empty((c.shape[0], len(self._terms), 2))
+        for m, pair in enumerate(self._terms):
+            for j, (tc, th) in enumerate(pair):
+                out[:, m, j] = box_distance(c, self._ph, tc, th)
+        return out
+
+    def midpoint_clearances(self, offsets: np.ndarray) -> np.ndarray:
+        c = self._centers(offsets)
+        zero = np.zeros(3)
+        return np.stack([box_distance(c, self._ph, mid, zero) for mid in self._mid], axis=1)
+
+    def gap_clearances(self, offsets: np.ndarray) -> np.ndarray:
+        c = self._centers(offsets)
+        return np.stack([box_distance(c, self._ph, gc, gh) for gc, gh in self._gaps], axis=1)
+
+    def contact(self, offsets: np.ndarray) -> np.ndarray:
+        c = self._centers(offsets)
+        touching = self.terminal_clearances(offsets).reshape(c.shape[0], -1).min(axis=1) <= 0.0
+        for oc, oh in self._obst:
+            touching |= box_distance(c, self._ph, oc, oh) <= 0.0
+        return touching

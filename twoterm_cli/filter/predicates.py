@@ -1,0 +1,187 @@
+"""Safety predicates: each maps forecast geometry to a slack h; the action is admissible iff h > 0.
+
+Shapes: ``slack`` takes the values of one forecast, (H, ...); ``slacks`` a
+batch of candidate forecasts, (C, H, ...), and returns (C,). For the terminal
+predicates the trailing shape is (M, 2): modules x that module's two
+terminals. Margins are metres. A clearance exactly at the margin is rejected,
+because ``d <= rho`` is the unsafe set.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import asdict, dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from . import _validate
+
+
+class Predicate(ABC):
+    """A predicate: which geometry query it needs and the slack it computes from it."""
+
+    name: ClassVar[str]
+    query: ClassVar[str] = "terminals"
+    _trailing: ClassVar[tuple[int | None, ...]] = (None, 2)
+
+    @abstractmethod
+    def slacks(self, values: np.ndarray) -> np.ndarray:
+        """Return (C,) slacks for a batch of forecasts (C, H, ...); no validation."""
+
+    def slack(self, values: np.ndarray) -> float:
+        """Return the slack (metres, or +-1 for contact) of one forecast (H, ...)."""
+        arr = self._check(values)
+        return float(self.slacks(arr[None])[0])
+
+    def admits(self, values: np.ndarray) -> bool:
+        """Return whether the forecast is admissible (slack > 0)."""
+        return self.slack(values) > 0.0
+
+    def params(self) -> dict:
+        """Return the predicate's parameters as plain data (for storage and hashing)."""
+        return {"name": self.name, **asdict(self)}  # type: ignore[call-overload]
+
+    def _check(self, values: np.ndarray) -> np.ndarray:
+        ndim = 1 + len(self._trailing)
+        last = self._trailing[-1] if self._trailing else None
+        what = f"{self.name} clearances (H, {', '.join('M' if t is None else str(t) for t in self._trailing)})"
+        return _validate.clearances(values, ndim, what, last)
+
+
+def _pair_term(d: np.ndarray, rho: float) -> np.ndarray:
+    # Per module: min over horizon of the larger terminal clearance; then the
+    # worst module. (C, H, M, 2) -> (C,)
+    return d.max(axis=3).min(axis=1).min(axis=1) - rho
+
+
+def _floor_term(d: np.ndarray, phi: float) -> np.ndarray:
+    # Every terminal of every module, every horizon step. (C, H, M, 2) -> (C,)
+    c = d.shape[0]
+    return d.reshape(c, -1).min(axis=1) - phi
+
+
+@dataclass(frozen=True)
+class Conjunctive(Predicate):
+    """Unsafe iff both terminals of a pair are within rho: h = min_k max_j d_j(k) - rho."""
+
+    rho: float
+    name: ClassVar[str] = "conjunctive"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "rho", _validate.margin("rho", self.rho))
+
+    def slacks(self, values: np.ndarray) -> np.ndarray:
+        return _pair_term(values, self.rho)
+
+
+@dataclass(frozen=True)
+class TwoSite(Predicate):
+    """Unsafe iff any terminal is within rho: h = min_k min_j d_j(k) - rho."""
+
+    rho: float
+    name: ClassVar[str] = "two_site"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "rho", _validate.margin("rho", self.rho))
+
+    def slacks(self, values: np.ndarray) -> np.ndarray:
+        return _floor_term(values, self.rho)
+
+
+@dataclass(frozen=True)
+class Composite(Predicate):
+    """Conjunctive term per pair at rho and a per-terminal floor phi <= rho: h = min of both.
+
+    ``phi=None`` disables the floor (the conjunctive endpoint); ``phi == rho``
+    is the two-site endpoint.
+    """
+
+    rho: float
+    phi: float | None = None
+    name: ClassVar[str] = "composite"
+
+    def __post_init__(self) -> None:
+        rho = _validate.margin("rho", self.rho)
+        object.__setattr__(self, "rho", rho)
+        if self.phi is not None:
+            phi = _validate.margin("phi", self.phi)
+            if phi > rho:
+                raise ValueError(f"floor phi must not exceed the margin rho, got phi={phi!r} > rho={rho!r}")
+            object.__setattr__(self, "phi", phi)
+
+    def slacks(self, values: np.ndarray) -> np.ndarray:
+        h = _pair_term(values, self.rho)
+        if self.phi is None:
+            return h
+        return np.minimum(h, _floor_term(values, self.phi))
+
+
+@dataclass(frozen=True)
+class SingleTerminal(Predicate):
+    """Keep-out around one terminal: h = min_k d_(module, terminal)(k) - rho."""
+
+    rho: float
+    module: int = 0
+    terminal: int = 0
+    name: ClassVar[str] = "single_terminal"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "rho", _validate.margin("rho", self.rho))
+        if self.terminal not in (0, 1):
+            raise ValueError(f"terminal must be 0 or 1, got {self.terminal!r}")
+        if not isinstance(self.module, int) or self.module < 0:
+            raise ValueError(f"module must be an integer >= 0, got {self.module!r}")
+
+    def slacks(self, values: np.ndarray) -> np.ndarray:
+        if self.module >= values.shape[2]:
+            raise ValueError(f"module {self.module} out of range for {values.shape[2]} module(s)")
+        return values[:, :, self.module, self.terminal].min(axis=1) - self.rho
+
+
+@dataclass(frozen=True)
+class _RegionKeepOut(Predicate):
+    rho: float
+    _trailing: ClassVar[tuple[int | None, ...]] = (None,)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "rho", _validate.margin("rho", self.rho))
+
+    def slacks(self, values: np.ndarray) -> np.ndarray:
+        c = values.shape[0]
+        return values.reshape(c, -1).min(axis=1) - self.rho
+
+
+@dataclass(frozen=True)
+class MidpointKeepOut(_RegionKeepOut):
+    """Keep-out around each pair's midpoint: h = min_k min_m r_m(k) - rho; values (H, M)."""
+
+    name: ClassVar[str] = "midpoint"
+    query: ClassVar[str] = "midpoints"
+
+
+@dataclass(frozen=True)
+class GapBox(_RegionKeepOut):
+    """Keep-out around a box spanning each pair's gap: h = min_k min_m r_m(k) - rho; values (H, M)."""
+
+    name: ClassVar[str] = "gap_box"
+    query: ClassVar[str] = "gaps"
+
+
+@dataclass(frozen=True)
+class ContactMonitor(Predicate):
+    """Reject while the forecast payload touches anything but the gripper: h = -1 if so, else +1."""
+
+    name: ClassVar[str] = "contact"
+    query: ClassVar[str] = "contact"
+    _trailing: ClassVar[tuple[int | None, ...]] = ()
+
+    def slacks(self, values: np.ndarray) -> np.ndarray:
+        c = values.shape[0]
+        return np.where(values.reshape(c, -1).any(axis=1), -1.0, 1.0)
+
+    def _check(self, values: np.ndarray) -> np.ndarray:
+        arr = np.asarray(values)
+        if arr.ndim != 1 or arr.size == 0:
+            raise ValueError(f"contact flags must be a non-empty 1-D array (H,), got shape {arr.shape}")
+        return arr.astype(bool)

@@ -1,0 +1,118 @@
+"""The runtime filter: one decision per control step between a policy and the robot."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _validate
+from .fallbacks import Fallback, FallbackRecord
+from .forecast import displacements
+from .geometry import QUERIES, Geometry
+from .predicates import Predicate
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What the filter decided at one control step."""
+
+    rejected: bool  # the predicate rejected the policy's command
+    slack: float  # slack of the policy's command
+    fallback: str | None  # fallback that ran, None when the command was admitted
+    record: FallbackRecord | None
+    queries: int  # geometry entries (distance or contact queries) requested this step
+
+
+class _Oracle:
+    """Forecast slack of candidate translations against one geometry, counting queries."""
+
+    __slots__ = ("predicate", "geometry", "horizon", "gain", "limit", "queries", "_method", "_k")
+
+    def __init__(self, predicate: Predicate, geometry: Geometry, horizon: int, gain: float, limit: float):
+        self.predicate = predicate
+        self.geometry = geometry
+        self.horizon = horizon
+        self.gain = gain
+        self.limit = limit
+        self.queries = 0
+        self._method = getattr(geometry, QUERIES[predicate.query])
+        self._k = gain * np.arange(1, horizon + 1, dtype=float)
+
+    def clip(self, translations: np.ndarray) -> np.ndarray:
+        return np.clip(translations, -self.limit, self.limit)
+
+    def _values(self, offsets: np.ndarray) -> np.ndarray:
+        values = np.asarray(self._method(offsets))
+        self.queries += values.size
+        if values.dtype != bool and np.isnan(values).any():
+            raise ValueError(f"geometry returned NaN for query {self.predicate.query!r}")
+        return values
+
+    def __call__(self, translations: np.ndarray) -> np.ndarray:
+        u = self.clip(np.asarray(translations, dtype=float))
+        c = u.shape[0]
+        # Same arithmetic as forecast.displacements, inlined: this is the per-step hot path.
+        offsets = (self._k[None, :, None] * u[:, None, :]).reshape(c * self.horizon, 3)
+        values = self._values(offsets)
+        return self.predicate.slacks(values.reshape((c, self.horizon) + values.shape[1:]))
+
+    def current(self) -> float:
+        values = self._values(np.zeros((1, 3)))
+        return float(self.predicate.slacks(values.reshape((1, 1) + values.shape[1:]))[0])
+
+
+class RuntimeFilter:
+    """Evaluate the predicate on the forecast of each command; run the fallback when it rejects.
+
+    ``gain`` converts a unit of commanded translation into metres of payload
+    travel per control step for the forecast; ``action_limit`` bounds every
+    translation component a fallback may command (the controller's input range).
+    The filter holds no per-episode state: it can be shared, copied or snapshot freely.
+    """
+
+    def __init__(
+        self,
+        predicate: Predicate,
+        fallback: Fallback,
+        horizon: int = 3,
+        gain: float = 0.05,
+        action_limit: float = 1.0,
+    ):
+        if not isinstance(predicate, Predicate):
+            raise ValueError(f"predicate must be a Predicate, got {predicate!r}")
+        if not callable(fallback):
+            raise ValueError(f"fallback must be callable, got {fallback!r}")
+        self.predicate = predicate
+        self.fallback = fallback
+        self.horizon = _validate.positive_int("horizon", horizon)
+        displacements(np.zeros((1, 3)), self.horizon, gain)  # validates gain
+        self.gain = float(gain)
+        if not np.isfinite(action_limit) or action_limit <= 0:
+            raise ValueError(f"action_limit must be finite and > 0, got {action_limit!r}")
+        self.action_limit = float(action_limit)
+
+    def oracle(self, geometry: Geometry) -> _Oracle:
+        """Return a slack oracle over ``geometry`` with this filter's forecast settings."""
+        return _Oracle(self.predicate, geometry, self.horizon, self.gain, self.action_limit)
+
+    def step(self, action: np.ndarray, geometry: Geometry) -> tuple[np.ndarray, Decision]:
+        """Return the executed action and the decision for the policy's ``action`` at this step."""
+        a = _validate.action(action)
+        oracle = self.oracle(geometry)
+        slack = float(oracle(a[None, :3])[0])
+        if slack > 0.0:
+            return a.copy(), Decision(False, slack, None, None, oracle.queries)
+        executed, record = self.fallback(a, oracle, slack)
+        return executed, Decision(True, slack, record.fallback, record, oracle.queries)
+
+    def params(self) -> dict:
+        """Return the filter's configuration as plain data."""
+        fb = self.fallback.params() if hasattr(self.fallback, "params") else {"name": repr(self.fallback)}
+        return {
+            "predicate": self.predicate.params(),
+            "fallback": fb,
+            "horizon": self.horizon,
+            "gain": self.gain,
+            "action_limit": self.action_limit,
+        }
