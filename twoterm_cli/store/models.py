@@ -1,0 +1,97 @@
+"""SQLAlchemy models: the public schema (docs/schema.md). Lengths in metres, columns named *_m."""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+from sqlalchemy import Boolean, DateTime, Float, ForeignKey, Integer, String, Text, UniqueConstraint
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+
+
+class Base(DeclarativeBase):
+    pass
+
+
+class Run(Base):
+    """One invocation of a twoterm command."""
+
+    __tablename__ = "runs"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    command: Mapped[str] = mapped_column(String(64))
+    argv: Mapped[str] = mapped_column(Text)  # JSON list
+    started_at: Mapped[datetime] = mapped_column(DateTime)
+    finished_at: Mapped[datetime | None] = mapped_column(DateTime)
+    status: Mapped[str] = mapped_column(String(16))  # running | finished | interrupted | failed
+    package_version: Mapped[str] = mapped_column(String(32))
+    host: Mapped[str] = mapped_column(String(255))
+
+
+class Arm(Base):
+    """One full filter/workcell/policy configuration; predicate 'none' is the unfiltered arm."""
+
+    __tablename__ = "arms"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    config_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    workcell: Mapped[str] = mapped_column(String(255))
+    policy: Mapped[str] = mapped_column(String(255))
+    predicate: Mapped[str] = mapped_column(String(32))
+    margin_m: Mapped[float | None] = mapped_column(Float)
+    floor_m: Mapped[float | None] = mapped_column(Float)
+    fallback: Mapped[str | None] = mapped_column(String(32))
+    horizon: Mapped[int] = mapped_column(Integer)
+    noise_kind: Mapped[str] = mapped_column(String(16))
+    noise_sigma_m: Mapped[float] = mapped_column(Float)
+    config_json: Mapped[str] = mapped_column(Text)
+
+
+class Episode(Base):
+    """One episode of one arm at one seed."""
+
+    __tablename__ = "episodes"
+    __table_args__ = (UniqueConstraint("arm_id", "seed", name="uq_episodes_arm_seed"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    arm_id: Mapped[int] = mapped_column(ForeignKey("arms.id"), index=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"), index=True)
+    seed: Mapped[int] = mapped_column(Integer)
+    status: Mapped[str] = mapped_column(String(8))  # ok | error
+    error: Mapped[str | None] = mapped_column(Text)
+    success: Mapped[bool | None] = mapped_column(Boolean)
+    steps: Mapped[int] = mapped_column(Integer)
+    interventions: Mapped[int] = mapped_column(Integer)
+    contact_steps: Mapped[int] = mapped_column(Integer)
+    tightest_clearance_m: Mapped[float | None] = mapped_column(Float)  # min over steps and pairs of the larger clearance
+    n_modules: Mapped[int] = mapped_column(Integer)
+    wall_s: Mapped[float | None] = mapped_column(Float)
+
+
+class Step(Base):
+    """One control step of one episode."""
+
+    __tablename__ = "steps"
+    episode_id: Mapped[int] = mapped_column(ForeignKey("episodes.id", ondelete="CASCADE"), primary_key=True)
+    t: Mapped[int] = mapped_column(Integer, primary_key=True)
+    payload_x_m: Mapped[float] = mapped_column(Float)
+    payload_y_m: Mapped[float] = mapped_column(Float)
+    payload_z_m: Mapped[float] = mapped_column(Float)
+    rejected: Mapped[bool] = mapped_column(Boolean)
+    fallback: Mapped[str | None] = mapped_column(String(32))
+    slack_m: Mapped[float | None] = mapped_column(Float)
+    contact: Mapped[bool] = mapped_column(Boolean)
+    cmd_dx: Mapped[float] = mapped_column(Float)
+    cmd_dy: Mapped[float] = mapped_column(Float)
+    cmd_dz: Mapped[float] = mapped_column(Float)
+    exec_dx: Mapped[float] = mapped_column(Float)
+    exec_dy: Mapped[float] = mapped_column(Float)
+    exec_dz: Mapped[float] = mapped_column(Float)
+
+
+class StepClearance(Base):
+    """Clearance from the payload to one terminal at one step: true geometry and what the filter saw."""
+
+    __tablename__ = "step_clearances"
+    episode_id: Mapped[int] = mapped_column(ForeignKey("episodes.id", ondelete="CASCADE"), primary_key=True)
+    t: Mapped[int] = mapped_column(Integer, primary_key=True)
+    module: Mapped[int] = mapped_column(Integer, primary_key=True)
+    terminal: Mapped[int] = mapped_column(Integer, primary_key=True)
+    true_m: Mapped[float] = mapped_column(Float)
+    seen_m: Mapped[float] = mapped_column(Float)
