@@ -59,22 +59,30 @@ def _with_translation(action: np.ndarray, u: np.ndarray) -> np.ndarray:
     return out
 
 
+def _probes(at: np.ndarray, eps: float) -> np.ndarray:
+    return at[None, :] + eps * _AXES
+
+
+def _unit_gradient(s: np.ndarray, eps: float) -> tuple[np.ndarray, float]:
+    # Central differences from slacks at the six _AXES probes.
+    g = (s[:3] - s[3:]) / (2.0 * eps)
+    n = float(np.sqrt(g @ g))
+    return (g / n if n > 1e-9 else np.zeros(3)), n
+
+
 def escape_direction(oracle: Oracle, at: np.ndarray, eps: float = 0.05) -> np.ndarray:
     """Return the unit direction of steepest slack increase at translation ``at`` (zeros if flat).
 
     Central differences over the six axis directions in one batched query;
     the slack is a min/max of clearances, so this is a subgradient estimate.
     """
-    s = oracle(at[None, :] + eps * _AXES)
-    g = (s[:3] - s[3:]) / (2.0 * eps)
-    n = float(np.linalg.norm(g))
-    return g / n if n > 1e-12 else np.zeros(3)
+    return _unit_gradient(oracle(_probes(at, eps)), eps)[0]
 
 
-def retreat_points(u: np.ndarray, oracle: Oracle, min_speed: float) -> np.ndarray:
+def retreat_points(u: np.ndarray, oracle: Oracle, min_speed: float, escape: np.ndarray | None = None) -> np.ndarray:
     """Return (C, 3) retreat candidates: escape direction, then the 26 grid directions, at retreat speed."""
-    speed = max(float(np.linalg.norm(u)), min_speed)
-    e = escape_direction(oracle, np.zeros(3))
+    speed = max(float(np.sqrt(u @ u)), min_speed)
+    e = escape_direction(oracle, np.zeros(3)) if escape is None else escape
     dirs = _DIRECTIONS if not e.any() else np.vstack([e, _DIRECTIONS])
     return oracle.clip(speed * dirs)
 
@@ -133,17 +141,22 @@ class Retreat:
         return {"name": self.name, "min_speed": self.min_speed}
 
 
-def _boundary_scale(oracle: Oracle, u: np.ndarray, grid: np.ndarray, rounds: int = 2) -> float:
-    """Return the largest scale s in [0, 1] found with s * u admissible up to the first rejection."""
-    lo, hi = 0.0, 1.0
-    for _ in range(rounds):
-        scales = lo + (hi - lo) * grid
-        ok = oracle(scales[:, None] * u[None, :]) > 0.0
-        if ok.all():
-            return float(scales[-1])
-        first_bad = int(np.argmin(ok))
-        lo, hi = (float(scales[first_bad - 1]) if first_bad > 0 else lo), float(scales[first_bad])
-    return lo
+def _boundary_scale(oracle: Oracle, u: np.ndarray, grid: np.ndarray, ok: np.ndarray) -> float:
+    """Return the largest scale s in [0, 1] with s * u admissible up to the first rejection.
+
+    ``ok`` is admissibility on ``grid`` (scales in (0, 1]); one more round
+    refines the crossing on the same grid between its neighbours.
+    """
+    if ok.all():
+        return float(grid[-1])
+    i = int(np.argmin(ok))
+    lo = float(grid[i - 1]) if i > 0 else 0.0
+    scales = lo + (float(grid[i]) - lo) * grid
+    ok2 = oracle(scales[:, None] * u[None, :]) > 0.0
+    if ok2.all():
+        return float(scales[-1])
+    j = int(np.argmin(ok2))
+    return float(scales[j - 1]) if j > 0 else lo
 
 
 @dataclass(frozen=True)
@@ -163,16 +176,19 @@ class SampledSearch:
     _BLENDS: ClassVar[tuple[float, ...]] = (0.25, 0.5, 0.75, 1.0)
     _SCALES: ClassVar[tuple[float, ...]] = (1.0, 0.5, 0.25)
     _GAP_GRID: ClassVar[np.ndarray] = np.linspace(0.0, 1.0, 17)[1:]
+    _EPS: ClassVar[float] = 0.05
 
     def candidates(self, u: np.ndarray, oracle: Oracle, slack_u: float) -> np.ndarray:
         """Return the ordered (C, 3) candidate list for command ``u`` with slack ``slack_u``."""
-        # The gap: how far along u the forecast stays admissible, located on a
-        # grid of scales in one batched query (the slack is not linear in the scale).
-        s_b = _boundary_scale(oracle, u, self._GAP_GRID)
+        # The gap: how far along u the forecast stays admissible. The first grid
+        # round shares one batched query with the escape-direction probes.
+        grid = self._GAP_GRID
+        first = oracle(np.vstack([grid[:, None] * u[None, :], _probes(np.zeros(3), self._EPS)]))
+        e = _unit_gradient(first[len(grid):], self._EPS)[0]
+        s_b = _boundary_scale(oracle, u, grid, first[: len(grid)] > 0.0)
         s = s_b if self.to_boundary else 0.5 * s_b
         scaled = np.array([f * s for f in self._SCALES])[:, None] * u[None, :]
-        speed = float(np.linalg.norm(u))
-        e = escape_direction(oracle, np.zeros(3))
+        speed = float(np.sqrt(u @ u))
         if speed == 0.0 or not e.any():
             return oracle.clip(scaled)
         b = np.array(self._BLENDS)[:, None]
@@ -212,9 +228,11 @@ class BarrierProjection:
     eps: float = 0.05
     reach: float = 2.0
     min_speed: float = 0.3  # speed of the retreat points in the candidate pool
-    bisections: int = 2  # rounds of batched bisection, each over _GRID_POINTS points
+    bisections: int = 1  # rounds of batched bisection, each over _GRID_POINTS points
     name: ClassVar[str] = "barrier_projection"
     _GRID_POINTS: ClassVar[int] = 16
+    # Correction lengths (fractions of reach) tried along each direction; bisection refines.
+    _LENGTHS: ClassVar[np.ndarray] = np.array([0.05, 0.15, 0.4, 1.0])
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.alpha) and 0.0 < self.alpha <= 1.0):
@@ -222,51 +240,53 @@ class BarrierProjection:
 
     def __call__(self, action: np.ndarray, oracle: Oracle, slack_u: float) -> tuple[np.ndarray, FallbackRecord]:
         u = action[:3]
-        h0 = oracle.current()
+        # One query: the zero command (its forecast is the current pose, so its
+        # slack is h0), gradient probes at u, escape probes at the current pose.
+        probes = oracle(np.vstack([np.zeros((1, 3)), _probes(u, self.eps), _probes(np.zeros(3), self.eps)]))
+        h0 = float(probes[0])
         required = (1.0 - self.alpha) * h0
-        n = 7  # the current state and the six gradient probes
 
         def meets(s: np.ndarray) -> np.ndarray:
             # The corrected action must also be admissible, even when h0 <= 0.
             return (s >= required) & (s > 0.0)
 
-        probes = oracle(u[None, :] + self.eps * _AXES)
-        g = (probes[:3] - probes[3:]) / (2.0 * self.eps)
-        gn = float(np.linalg.norm(g))
+        g, gn = _unit_gradient(probes[1:7], self.eps)
+        e = _unit_gradient(probes[7:], self.eps)[0]
+        n = 13
         # Correction directions: the linearised constraint's gradient first, then
         # the fixed grid, because h is a min/max of clearances and one
         # linearisation can point along the wrong face of it.
-        dirs = _DIRECTIONS if gn < 1e-9 else np.vstack([g / gn, _DIRECTIONS])
-        t_lin = min(max((max(required, 0.0) - slack_u) / max(gn, 1e-9), 1e-3), self.reach)
-        grid = np.linspace(0.0, self.reach, self._GRID_POINTS + 1)[1:]
-        lengths = np.concatenate([[t_lin], grid]) if gn >= 1e-9 else grid
-        # (D, L) correction points, one batched query.
+        dirs = _DIRECTIONS if gn < 1e-9 else np.vstack([g, _DIRECTIONS])
+        lengths = self.reach * self._LENGTHS
         cand = u[None, None, :] + lengths[None, :, None] * dirs[:, None, :]
+        pool = [cand.reshape(-1, 3)]
         if gn >= 1e-9:
-            cand[1:, 0] = cand[1:, 1]  # the linear step belongs to the gradient direction only
+            t_lin = min(max((max(required, 0.0) - slack_u) / gn, 1e-3), self.reach)
+            pool.append((u + t_lin * g)[None, :])
         # The retreat points are feasible points of the same problem too; with
         # them in the pool the projection is never farther from u than retreat.
-        pts = np.vstack([oracle.clip(cand.reshape(-1, 3)), retreat_points(u, oracle, self.min_speed)])
+        pool.append(retreat_points(u, oracle, self.min_speed, escape=e))
+        pts = oracle.clip(np.vstack(pool))
         s = oracle(pts)
-        n += len(pts) + 6
+        n += len(pts)
         ok = meets(s)
         if not ok.any():
             return _hold(self.name, action, oracle, slack_u, n, no_direction=True)
-        dist = np.linalg.norm(pts - u[None, :], axis=1)
+        diff = pts - u[None, :]
+        dist = np.sqrt(np.einsum("ij,ij->i", diff, diff))
         i = int(np.flatnonzero(ok)[np.argmin(dist[ok])])
-        best, best_s = pts[i], float(s[i])
-        direction = (best - u) / max(dist[i], 1e-12)
-        hi = float(dist[i])
+        best, best_s, hi = pts[i], float(s[i]), float(dist[i])
+        direction = diff[i] / max(hi, 1e-12)
         lo = 0.0
         for _ in range(self.bisections):
             t = np.linspace(lo, hi, self._GRID_POINTS + 1)[1:-1]
-            pts = oracle.clip(u[None, :] + t[:, None] * direction[None, :])
-            st = oracle(pts)
-            n += len(pts)
+            cand_t = oracle.clip(u[None, :] + t[:, None] * direction[None, :])
+            st = oracle(cand_t)
+            n += len(cand_t)
             good = np.flatnonzero(meets(st))
             if good.size:
                 k = int(good[0])
-                hi, best, best_s = float(t[k]), pts[k], float(st[k])
+                hi, best, best_s = float(t[k]), cand_t[k], float(st[k])
                 lo = float(t[k - 1]) if k > 0 else lo
             else:
                 lo = float(t[-1])

@@ -52,7 +52,8 @@ class Predicate(ABC):
 def _pair_term(d: np.ndarray, rho: float) -> np.ndarray:
     # Per module: min over horizon of the larger terminal clearance; then the
     # worst module. (C, H, M, 2) -> (C,)
-    return d.max(axis=3).min(axis=1).min(axis=1) - rho
+    c = d.shape[0]
+    return d.max(axis=3).reshape(c, -1).min(axis=1) - rho
 
 
 def _floor_term(d: np.ndarray, phi: float) -> np.ndarray:

@@ -12,6 +12,9 @@ from .forecast import displacements
 from .geometry import QUERIES, Geometry
 from .predicates import Predicate
 
+# The clip ufunc itself: np.clip's Python wrapper costs more than the clipping.
+_clip = np.core.umath.clip
+
 
 @dataclass(frozen=True)
 class Decision:
@@ -40,26 +43,29 @@ class _Oracle:
         self._k = gain * np.arange(1, horizon + 1, dtype=float)
 
     def clip(self, translations: np.ndarray) -> np.ndarray:
-        return np.clip(translations, -self.limit, self.limit)
+        return _clip(translations, -self.limit, self.limit)
 
     def _values(self, offsets: np.ndarray) -> np.ndarray:
         values = np.asarray(self._method(offsets))
         self.queries += values.size
-        if values.dtype != bool and np.isnan(values).any():
-            raise ValueError(f"geometry returned NaN for query {self.predicate.query!r}")
         return values
 
+    def _slacks(self, values: np.ndarray, c: int, h: int) -> np.ndarray:
+        s = self.predicate.slacks(values.reshape((c, h) + values.shape[1:]))
+        # min/max propagate NaN, so one check on the slacks covers every clearance.
+        if not (s == s).all():
+            raise ValueError(f"geometry returned NaN for query {self.predicate.query!r}")
+        return s
+
     def __call__(self, translations: np.ndarray) -> np.ndarray:
-        u = self.clip(np.asarray(translations, dtype=float))
+        u = self.clip(translations)
         c = u.shape[0]
         # Same arithmetic as forecast.displacements, inlined: this is the per-step hot path.
         offsets = (self._k[None, :, None] * u[:, None, :]).reshape(c * self.horizon, 3)
-        values = self._values(offsets)
-        return self.predicate.slacks(values.reshape((c, self.horizon) + values.shape[1:]))
+        return self._slacks(self._values(offsets), c, self.horizon)
 
     def current(self) -> float:
-        values = self._values(np.zeros((1, 3)))
-        return float(self.predicate.slacks(values.reshape((1, 1) + values.shape[1:]))[0])
+        return float(self._slacks(self._values(np.zeros((1, 3))), 1, 1)[0])
 
 
 class RuntimeFilter:
