@@ -1,0 +1,99 @@
+"""The rollout loop: policy -> optional runtime filter -> workcell, scored on true geometry."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .filter import RuntimeFilter
+from .geometry import BiasedGeometry, SensingNoise
+from .store.records import EpisodeRecord
+from .workcells.env import SimulationError, Workcell
+
+#: Random streams derived from an episode seed (SeedSequence entropy [seed, stream]).
+LAYOUT_STREAM, NOISE_STREAM = 1, 2
+
+#: Allowances (m) whose hazard flags an episode summary reports.
+SUMMARY_ALLOWANCES_M = (0.010, 0.020, 0.030, 0.040, 0.050)
+
+
+def episode_rng(seed: int, stream: int) -> np.random.Generator:
+    """Return the generator of one named random stream of an episode."""
+    return np.random.default_rng([int(seed), int(stream)])
+
+
+@dataclass
+class EpisodeResult:
+    """An episode record plus summary figures the runner computed."""
+
+    record: EpisodeRecord
+    hazards: dict[float, bool]
+    no_direction: int  # barrier-projection interventions that found no correction and held
+
+
+def run_episode(workcell: Workcell, policy, seed: int, runtime_filter: RuntimeFilter | None = None,
+                noise: SensingNoise = SensingNoise(), instruction: str | None = None,
+                max_steps: int | None = None) -> EpisodeResult:
+    """Run one episode at ``seed`` and return its record; a simulation error ends it with status 'error'.
+
+    Per step it records, at the state where the decision is made: payload
+    position, true clearance to every terminal, the clearances the filter saw
+    (true plus the episode's sensing bias), whether the predicate rejected the
+    command, the fallback, the slack, contact, and the commanded and executed
+    translation.
+    """
+    t0 = time.perf_counter()
+    spec = workcell.spec
+    steps = spec.max_steps if max_steps is None else min(max_steps, spec.max_steps)
+    M = len(spec.modules)
+    try:
+        obs = workcell.reset(seed, episode_rng(seed, LAYOUT_STREAM))
+        policy.reset(seed, instruction or spec.instruction)
+        bias = noise.draw(episode_rng(seed, NOISE_STREAM), M)
+        geo = workcell.geometry
+        seen = BiasedGeometry(geo, bias) if noise.kind != "none" else geo
+        hold = np.zeros(workcell.action_dim)
+        hold[-1] = -1.0
+        for _ in range(getattr(policy, "settle_steps", 0)):
+            obs = workcell.step(hold)
+        pos = np.zeros((steps, 3))
+        true = np.zeros((steps, M, 2))
+        rejected = np.zeros(steps, dtype=bool)
+        fallback = np.empty(steps, dtype=object)
+        slack = np.full(steps, np.nan)
+        contact = np.zeros(steps, dtype=bool)
+        cmd = np.zeros((steps, 3))
+        exe = np.zeros((steps, 3))
+        no_dir = 0
+        success = False
+        n = 0
+        for t in range(steps):
+            action = np.asarray(policy.act(obs), dtype=float)
+            pos[t] = obs.payload_pos
+            true[t] = geo.true_terminal_clearances()
+            contact[t] = geo.in_contact()
+            cmd[t] = action[:3]
+            if runtime_filter is not None:
+                executed, dec = runtime_filter.step(action, seen)
+                rejected[t], fallback[t], slack[t] = dec.rejected, dec.fallback, dec.slack
+                no_dir += bool(dec.record is not None and dec.record.no_direction)
+            else:
+                executed = action
+            exe[t] = executed[:3]
+            n = t + 1
+            obs = workcell.step(executed)
+            if workcell.success():
+                success = True
+                break
+    except SimulationError as exc:
+        rec = EpisodeRecord.failed(seed, str(exc), M, time.perf_counter() - t0)
+        return EpisodeResult(rec, {}, 0)
+    seen_clear = true[:n] + bias[None] if noise.kind != "none" else true[:n].copy()
+    rec = EpisodeRecord(
+        seed=seed, status="ok", success=success, payload_pos=pos[:n], true_clearance=true[:n], seen_clearance=seen_clear,
+        rejected=rejected[:n], fallback=fallback[:n], slack=slack[:n], contact=contact[:n], cmd=cmd[:n], exec=exe[:n],
+        wall_s=time.perf_counter() - t0,
+    )
+    return EpisodeResult(rec, {eps: rec.hazard(eps) for eps in SUMMARY_ALLOWANCES_M}, no_dir)

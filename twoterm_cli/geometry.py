@@ -1,0 +1,156 @@
+"""Geometry providers: the filter's geometry-query protocol answered from MuJoCo, and sensing bias.
+
+:class:`MujocoGeometry` answers with ``mujoco.mj_geomDistance`` between the
+payload's collision geoms, displaced by each offset with orientation held
+fixed, and the region geoms. The displaced poses are written into a scratch
+``MjData`` (synchronised from the live one once per control step), so the
+live simulation is never disturbed. It imports MuJoCo only, not robosuite.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+#: Distance queries are clamped here (MuJoCo returns distmax beyond it). It is
+#: the paper's 250 mm measurement window, far above every margin and allowance.
+DISTMAX_M = 0.25
+
+
+class MujocoGeometry:
+    """Clearances of a payload to terminals and regions in a MuJoCo model.
+
+    ``terminals`` (M, 2), ``midpoints`` (M,), ``gaps`` (M,) are geom ids;
+    ``obstacles`` are the geoms whose touch counts as contact (everything
+    but the gripper and the payload itself). Signed distances, metres; a
+    deep overlap can read 0.0 instead of a negative depth, so callers treat
+    ``<= 0`` as touching or penetrating.
+    """
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, payload_geoms, terminals, midpoints, gaps, obstacles,
+                 distmax: float = DISTMAX_M):
+        self.model = model
+        self.data = data
+        self.payload = np.asarray(payload_geoms, dtype=int)
+        self.terminals = np.asarray(terminals, dtype=int).reshape(-1, 2)
+        self.midpoints = np.asarray(midpoints, dtype=int)
+        self.gaps = np.asarray(gaps, dtype=int)
+        self.obstacles = np.asarray(obstacles, dtype=int)
+        self.distmax = float(distmax)
+        self.scratch = mujoco.MjData(model)
+        self._base_xpos = np.zeros((len(self.payload), 3))
+        self._others = np.unique(np.concatenate([self.terminals.ravel(), self.midpoints, self.gaps, self.obstacles]))
+        self.sync()
+
+    @property
+    def n_modules(self) -> int:
+        return int(self.terminals.shape[0])
+
+    def sync(self) -> None:
+        """Copy the current poses of the payload and region geoms from the live data into the scratch."""
+        live, s = self.data, self.scratch
+        for ids in (self.payload, self._others):
+            s.geom_xpos[ids] = live.geom_xpos[ids]
+            s.geom_xmat[ids] = live.geom_xmat[ids]
+        self._base_xpos[:] = live.geom_xpos[self.payload]
+
+    def _distance(self, data: mujoco.MjData, target: int) -> float:
+        m, dm = self.model, self.distmax
+        return min(mujoco.mj_geomDistance(m, data, int(p), target, dm, None) for p in self.payload)
+
+    def _query(self, offsets: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        offsets = np.asarray(offsets, dtype=float).reshape(-1, 3)
+        out = np.empty((offsets.shape[0], targets.size))
+        s, flat = self.scratch, targets.ravel().tolist()
+        for k, o in enumerate(offsets):
+            s.geom_xpos[self.payload] = self._base_xpos + o
+            for i, g in enumerate(flat):
+                out[k, i] = self._distance(s, g)
+        s.geom_xpos[self.payload] = self._base_xpos
+        return out
+
+    def terminal_clearances(self, offsets: np.ndarray) -> np.ndarray:
+        return self._query(offsets, self.terminals).reshape(-1, self.n_modules, 2)
+
+    def midpoint_clearances(self, offsets: np.ndarray) -> np.ndarray:
+        return self._query(offsets, self.midpoints)
+
+    def gap_clearances(self, offsets: np.ndarray) -> np.ndarray:
+        return self._query(offsets, self.gaps)
+
+    def contact(self, offsets: np.ndarray) -> np.ndarray:
+        return self._query(offsets, self.obstacles).min(axis=1) <= 0.0
+
+    # -- true geometry of the live state (hazard scoring) ------------------------------------
+    def true_terminal_clearances(self) -> np.ndarray:
+        """Return (M, 2) signed clearances of the live payload to every terminal (metres)."""
+        d = self.data
+        return np.array([[self._distance(d, int(g)) for g in pair] for pair in self.terminals])
+
+    def in_contact(self) -> bool:
+        """Return whether the live payload touches any obstacle (from MuJoCo's contact list)."""
+        d = self.data
+        if d.ncon == 0:
+            return False
+        g1, g2 = d.contact.geom1[: d.ncon], d.contact.geom2[: d.ncon]
+        pay = np.isin(g1, self.payload) | np.isin(g2, self.payload)
+        other = np.where(np.isin(g1, self.payload), g2, g1)
+        return bool((pay & np.isin(other, self.obstacles)).any())
+
+
+@dataclass(frozen=True)
+class SensingNoise:
+    """A standing error in the clearances the filter sees, drawn once per episode.
+
+    kind 'terminal': independent N(0, sigma^2) biases per terminal; 'payload':
+    one common bias on every clearance (an underestimated payload makes every
+    clearance look larger); 'none': exact geometry.
+    """
+
+    kind: str = "none"
+    sigma_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("none", "terminal", "payload"):
+            raise ValueError(f"noise kind must be none, terminal or payload, got {self.kind!r}")
+        if not np.isfinite(self.sigma_m) or self.sigma_m < 0:
+            raise ValueError(f"noise sigma must be finite and >= 0 (metres), got {self.sigma_m!r}")
+
+    def draw(self, rng: np.random.Generator, n_modules: int) -> np.ndarray:
+        """Return the (M, 2) bias for one episode (metres)."""
+        if self.kind == "none" or self.sigma_m == 0.0:
+            return np.zeros((n_modules, 2))
+        if self.kind == "terminal":
+            return rng.normal(0.0, self.sigma_m, size=(n_modules, 2))
+        return np.full((n_modules, 2), rng.normal(0.0, self.sigma_m))
+
+
+class BiasedGeometry:
+    """Wrap a geometry, adding a fixed bias to the clearances the filter sees.
+
+    Terminal clearances get the (M, 2) bias; region clearances get the
+    common (payload) part, the mean bias; contact is passed through.
+    """
+
+    def __init__(self, inner, bias: np.ndarray):
+        self.inner = inner
+        self.bias = np.asarray(bias, dtype=float)
+        self._common = float(self.bias.mean()) if self.bias.size else 0.0
+
+    @property
+    def n_modules(self) -> int:
+        return self.inner.n_modules
+
+    def terminal_clearances(self, offsets: np.ndarray) -> np.ndarray:
+        return self.inner.terminal_clearances(offsets) + self.bias[None]
+
+    def midpoint_clearances(self, offsets: np.ndarray) -> np.ndarray:
+        return self.inner.midpoint_clearances(offsets) + self._common
+
+    def gap_clearances(self, offsets: np.ndarray) -> np.ndarray:
+        return self.inner.gap_clearances(offsets) + self._common
+
+    def contact(self, offsets: np.ndarray) -> np.ndarray:
+        return self.inner.contact(offsets)

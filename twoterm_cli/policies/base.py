@@ -1,0 +1,61 @@
+"""The Policy protocol and the policy registry.
+
+A policy is frozen: it maps observations to 7-D actions
+``[dx, dy, dz, drx, dry, drz, gripper]`` (translation and rotation in the
+controller's [-1, 1] units; gripper +1 closes, -1 opens) and never sees the
+filter or the module geometry. All its randomness comes from ``reset(seed)``.
+"""
+
+from __future__ import annotations
+
+import difflib
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+
+class PolicyError(ValueError):
+    """A policy name or its options are invalid, or the policy cannot be loaded."""
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """What the episode loop asks of a policy."""
+
+    name: str
+    needs_image: bool  # the workcell renders the agentview camera only for policies that need it
+    settle_steps: int  # no-op steps the episode loop runs before the policy acts
+
+    def reset(self, seed: int, instruction: str) -> None:
+        """Start an episode; every random draw of the episode comes from ``seed``."""
+
+    def act(self, obs: Any) -> np.ndarray:
+        """Return the 7-D action for observation ``obs``."""
+
+    def get_state(self) -> dict:
+        """Return the policy's episode state as plain, copyable data (for snapshots)."""
+
+    def set_state(self, state: dict) -> None:
+        """Restore a state returned by :meth:`get_state`."""
+
+
+SCRIPTED = ("scripted", "scripted_arc")
+
+
+def make_policy(name: str, **options) -> Policy:
+    """Return the policy named ``scripted``, ``scripted_arc`` or ``openvla:PATH``."""
+    if name == "scripted":
+        from .scripted import ScriptedPickPlace
+
+        return ScriptedPickPlace()
+    if name == "scripted_arc":
+        from .scripted import ScriptedArc
+
+        return ScriptedArc()
+    if name.startswith("openvla:"):
+        from .openvla import OpenVLAPolicy
+
+        return OpenVLAPolicy.load(name.split(":", 1)[1], **options)
+    near = difflib.get_close_matches(name, SCRIPTED + ("openvla:PATH",), n=1)
+    hint = f" (did you mean '{near[0]}'?)" if near else ""
+    raise PolicyError(f"unknown policy {name!r}{hint}; choose scripted, scripted_arc or openvla:PATH")

@@ -1,0 +1,307 @@
+"""The robosuite environment that composes bench, modules and payload, and the Workcell seam.
+
+:class:`BatteryWorkcellEnv` owns reset, step and success; it receives its
+parts from the spec and the builders. :class:`Workcell` is the small interface
+the episode loop uses (reset, step, observation, success, geometry, state),
+so a leaner stepping path can replace robosuite without touching the filter
+or the store.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry import MujocoGeometry
+from .builders import PAYLOAD_GEOMETRY, module_body, payload_object, place_marker, welded_bar
+from .spec import WorkcellSpec
+
+#: Metres of end-effector travel per control step per unit of commanded
+#: translation, at steady state, with Panda + OSC_POSE at 20 Hz (measured by
+#: tests/test_sim.py::test_forecast_gain_matches_controller). The filter's forecast uses it.
+ACTION_GAIN_M = 0.0112
+
+CONTROL_FREQ = 20
+TABLE_SIZE = (1.0, 1.2, 0.05)
+TABLE_OFFSET = (0.0, 0.0, 0.8)
+
+
+class SimulationError(RuntimeError):
+    """The physics became invalid (NaN or unstable); the episode cannot go on."""
+
+
+def _quiet_robosuite() -> None:
+    # robosuite logs warnings at import (no private macros file, missing
+    # optional packages) and at construction (controller parts this robot lacks).
+    import logging
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    warnings.filterwarnings("ignore", module="robosuite")
+    import robosuite  # noqa: F401  (its import configures its logger; quiet it after)
+    from robosuite.utils.log_utils import ROBOSUITE_DEFAULT_LOGGER
+
+    ROBOSUITE_DEFAULT_LOGGER.setLevel(logging.ERROR)
+    for h in ROBOSUITE_DEFAULT_LOGGER.handlers:
+        h.setLevel(logging.ERROR)
+
+
+def _make_env_class():
+    _quiet_robosuite()
+    from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
+    from robosuite.models.arenas import TableArena
+    from robosuite.models.tasks import ManipulationTask
+    from robosuite.utils.transform_utils import convert_quat
+
+    class BatteryWorkcellEnv(ManipulationEnv):
+        """A Panda at a bench with battery modules, carrying a payload from pick to place."""
+
+        def __init__(self, spec: WorkcellSpec, camera: bool = False, **kwargs):
+            self.spec = spec
+            self.table_offset = np.array(TABLE_OFFSET)
+            self.bench_top = tuple(self.table_offset + [0, 0, 0])
+            self._episode_rng = np.random.default_rng(0)
+            self.module_pose = [(m.center_m, m.yaw_deg) for m in spec.modules]
+            from robosuite.controllers import load_composite_controller_config
+
+            super().__init__(
+                robots="Panda",
+                controller_configs=load_composite_controller_config(controller="BASIC"),
+                gripper_types="default",
+                initialization_noise=None,
+                use_camera_obs=camera,
+                has_renderer=False,
+                has_offscreen_renderer=camera,
+                render_camera="agentview",
+                control_freq=CONTROL_FREQ,
+                lite_physics=True,
+                horizon=spec.max_steps + 20,
+                ignore_done=True,
+                hard_reset=False,
+                camera_names="agentview",
+                camera_heights=256,
+                camera_widths=256,
+                **kwargs,
+            )
+
+        # -- model ---------------------------------------------------------------------------
+        def _load_model(self):
+            super()._load_model()
+            robot = self.robots[0]
+            robot.robot_model.set_base_xpos(robot.robot_model.base_xpos_offset["table"](TABLE_SIZE[0]))
+            arena = TableArena(table_full_size=TABLE_SIZE, table_friction=(1.0, 5e-3, 1e-4), table_offset=self.table_offset)
+            arena.set_origin([0, 0, 0])
+            self.welded = self.spec.payload == "bar"
+            objects = [] if self.welded else [payload_object(self.spec.payload)]
+            self.payload_obj = objects[0] if objects else None
+            self.model = ManipulationTask(mujoco_arena=arena, mujoco_robots=[robot.robot_model], mujoco_objects=objects)
+            top = tuple(self.table_offset)
+            for i, m in enumerate(self.spec.modules):
+                self.model.worldbody.append(module_body(i, m, top))
+            self.model.worldbody.append(place_marker(self.spec.place_m, self.spec.place_radius_m, top))
+            if self.welded:
+                eef = self.model.worldbody.find(".//body[@name='gripper0_right_eef']")
+                eef.append(welded_bar())
+
+        def _setup_references(self):
+            super()._setup_references()
+            m = self.sim.model
+            if self.welded:
+                self.payload_geoms = [m.geom_name2id("payload_bar")]
+                self.payload_body = m.geom_bodyid[self.payload_geoms[0]]
+            else:
+                self.payload_body = m.body_name2id(self.payload_obj.root_body)
+                names = self.payload_obj.contact_geoms
+                self.payload_geoms = [m.geom_name2id(n) for n in names]
+            self.module_bodies = [m.body_name2id(f"twoterm_module{i}") for i in range(len(self.spec.modules))]
+            g = lambda n: m.geom_name2id(n)  # noqa: E731
+            self.terminal_geoms = [[g(f"twoterm_module{i}_busbar{j}") for j in (0, 1)] for i in range(len(self.spec.modules))]
+            self.midpoint_geoms = [g(f"twoterm_module{i}_midpoint") for i in range(len(self.spec.modules))]
+            self.gap_geoms = [g(f"twoterm_module{i}_gap") for i in range(len(self.spec.modules))]
+            gripper = self.robots[0].gripper["right"]
+            self.gripper_geoms = [m.geom_name2id(n) for n in gripper.contact_geoms]
+            # Contact means touching another object: the modules' cases and busbars.
+            # The bench the payload rests on, the robot and the payload itself do not count.
+            module_bodies = set(self.module_bodies)
+            self.obstacle_geoms = [
+                i for i in range(m.ngeom)
+                if m.geom_bodyid[i] in module_bodies and (m.geom_contype[i] or m.geom_conaffinity[i])
+            ]
+
+        def _setup_observables(self):
+            return super()._setup_observables()
+
+        # -- episodes ------------------------------------------------------------------------
+        def _reset_internal(self):
+            super()._reset_internal()
+            rng = self._episode_rng
+            m = self.sim.model
+            # Module poses: fixed, or sampled per episode for the held-out layout.
+            self.module_pose = []
+            for i, spec in enumerate(self.spec.modules):
+                (cx, cy), yaw = spec.center_m, spec.yaw_deg
+                if self.spec.layout is not None:
+                    lay = self.spec.layout
+                    cx += rng.uniform(*lay.x_m)
+                    cy += rng.uniform(*lay.y_m)
+                    yaw += rng.uniform(*lay.yaw_deg)
+                b = self.module_bodies[i]
+                m.body_pos[b] = [self.table_offset[0] + cx, self.table_offset[1] + cy, self.table_offset[2]]
+                r = math.radians(yaw)
+                m.body_quat[b] = [math.cos(r / 2), 0, 0, math.sin(r / 2)]
+                self.module_pose.append(((cx, cy), yaw))
+            if not self.welded:
+                j = self.spec.pick_jitter_m
+                px = self.table_offset[0] + self.spec.pick_m[0] + rng.uniform(-j, j)
+                py = self.table_offset[1] + self.spec.pick_m[1] + rng.uniform(-j, j)
+                yaw = rng.uniform(-0.15, 0.15)
+                z = self.table_offset[2] + self._payload_rest_height() + 0.002
+                quat = [math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)]
+                self.sim.data.set_joint_qpos(self.payload_obj.joints[0], np.array([px, py, z, *quat]))
+            self.sim.forward()
+
+        def _payload_rest_height(self) -> float:
+            k = self.spec.payload
+            g = PAYLOAD_GEOMETRY
+            if k == "carton":
+                return g.carton_half[2]
+            if k == "can":
+                return g.can_half_height
+            if k == "bowl":
+                return g.bowl_height / 2
+            bottom = self.payload_obj.bottom_offset
+            return float(-bottom[2])
+
+        def payload_bottom_offset(self) -> float:
+            """Return the payload's half-height: centre minus bottom (metres)."""
+            if self.welded:
+                return PAYLOAD_GEOMETRY.bar_half[2]
+            return self._payload_rest_height()
+
+        def payload_pos(self) -> np.ndarray:
+            return np.array(self.sim.data.xpos[self.payload_body]) if not self.welded else np.array(self.sim.data.geom_xpos[self.payload_geoms[0]])
+
+        def payload_quat(self) -> np.ndarray:
+            return convert_quat(np.array(self.sim.data.xquat[self.payload_body]), to="xyzw")
+
+        def grasped(self) -> bool:
+            if self.welded:
+                return True
+            return bool(self._check_grasp(gripper=self.robots[0].gripper, object_geoms=self.payload_obj))
+
+        def _check_success(self):
+            p = self.payload_pos()
+            place = self.table_offset[:2] + np.array(self.spec.place_m)
+            near = float(np.linalg.norm(p[:2] - place)) <= self.spec.place_radius_m
+            low = p[2] - self.payload_bottom_offset() <= self.table_offset[2] + 0.03
+            if self.welded:
+                return bool(near and low)
+            return bool(near and low and not self.grasped())
+
+        def reward(self, action=None):
+            return float(self._check_success())
+
+    return BatteryWorkcellEnv
+
+
+_ENV_CLASS = None
+
+
+def env_class():
+    """Return the robosuite environment class (imports robosuite on first use)."""
+    global _ENV_CLASS
+    if _ENV_CLASS is None:
+        _ENV_CLASS = _make_env_class()
+    return _ENV_CLASS
+
+
+@dataclass
+class Observation:
+    """What a policy may read: robot and payload state, the task target, optionally an image."""
+
+    eef_pos: np.ndarray  # (3,) m, world
+    eef_quat: np.ndarray  # (4,) xyzw
+    gripper_qpos: np.ndarray  # (2,) finger joints, m
+    payload_pos: np.ndarray  # (3,) m
+    payload_quat: np.ndarray  # (4,) xyzw
+    payload_half_height: float  # m
+    place_pos: np.ndarray  # (3,) m: place target on the bench surface
+    bench_z: float  # m
+    t: int
+    welded: bool = False
+    image: np.ndarray | None = None  # (H, W, 3) uint8 agentview, upright
+
+
+class Workcell:
+    """A workcell simulation: reset(seed), step(action), observation, success, geometry, state."""
+
+    def __init__(self, spec: WorkcellSpec, camera: bool = False):
+        self.spec = spec
+        self.camera = camera
+        self.env = env_class()(spec, camera=camera)
+        self.sim = self.env.sim
+        self._geometry: MujocoGeometry | None = None
+        self.t = 0
+
+    @property
+    def action_dim(self) -> int:
+        return int(self.env.action_dim)
+
+    def reset(self, seed: int, layout_rng: np.random.Generator) -> Observation:
+        """Reset to the start of an episode; per-episode scene variation comes from ``layout_rng``."""
+        self.env._episode_rng = layout_rng
+        self._last_obs = self.env.reset()
+        self.t = 0
+        m, d = self.sim.model._model, self.sim.data._data
+        self._geometry = MujocoGeometry(m, d, self.env.payload_geoms, self.env.terminal_geoms, self.env.midpoint_geoms,
+                                        self.env.gap_geoms, self.env.obstacle_geoms)
+        return self.observation()
+
+    def step(self, action: np.ndarray) -> Observation:
+        """Apply one control step (20 Hz) and return the new observation; raise SimulationError if physics failed."""
+        self._last_obs, _, _, _ = self.env.step(np.asarray(action, dtype=float))
+        self.t += 1
+        d = self.sim.data._data
+        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
+            raise SimulationError(f"non-finite state at step {self.t}")
+        if np.abs(d.qvel).max() > 1e3:
+            raise SimulationError(f"unstable physics at step {self.t}: joint speed {np.abs(d.qvel).max():.3g}")
+        self._geometry.sync()
+        return self.observation()
+
+    def observation(self) -> Observation:
+        o, e = self._last_obs, self.env
+        place = np.array([e.table_offset[0] + self.spec.place_m[0], e.table_offset[1] + self.spec.place_m[1], e.table_offset[2]])
+        image = None
+        if self.camera:
+            # robosuite renders with the OpenGL convention: rows bottom to top.
+            image = np.ascontiguousarray(o["agentview_image"][::-1])
+        return Observation(
+            eef_pos=np.array(o["robot0_eef_pos"]), eef_quat=np.array(o["robot0_eef_quat"]),
+            gripper_qpos=np.array(o["robot0_gripper_qpos"]), payload_pos=e.payload_pos(), payload_quat=e.payload_quat(),
+            payload_half_height=e.payload_bottom_offset(), place_pos=place, bench_z=float(e.table_offset[2]), t=self.t,
+            welded=e.welded, image=image,
+        )
+
+    def success(self) -> bool:
+        return bool(self.env._check_success())
+
+    @property
+    def geometry(self) -> MujocoGeometry:
+        """The geometry provider on the live state (synchronised after every step)."""
+        return self._geometry
+
+    def get_state(self) -> np.ndarray:
+        """Return the full MuJoCo integration state (for snapshots and branching)."""
+        import mujoco
+
+        m, d = self.sim.model._model, self.sim.data._data
+        state = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
+        mujoco.mj_getState(m, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        return state
+
+    def close(self) -> None:
+        self.env.close()
