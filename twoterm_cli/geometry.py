@@ -19,6 +19,37 @@ import numpy as np
 DISTMAX_M = 0.25
 
 
+_VERIFY_M = 1e-5  # below this, a 0 from mj_geomDistance is taken as real contact
+
+
+def _geom_distance(m: mujoco.MjModel, d: mujoco.MjData, g1: int, g2: int, distmax: float) -> float:
+    """Return the signed distance between two geoms, clamped at ``distmax`` (metres).
+
+    MuJoCo's box-box collider can return 0.0 for boxes that are apart but
+    within distmax (seen with tilted boxes in MuJoCo 3.9; its "within
+    distmax" answer is right, the value is not). A result <= 0 is therefore
+    checked against a tiny distmax; if the geoms are in fact apart, the
+    distance is found by bisection on distmax, where each answer is only
+    "farther than" or "within". Real contact costs one extra call.
+    """
+    r = mujoco.mj_geomDistance(m, d, g1, g2, distmax, None)
+    if r > 0.0:
+        return r
+    if mujoco.mj_geomDistance(m, d, g1, g2, _VERIFY_M, None) < _VERIFY_M:
+        return r  # touching or penetrating
+    lo, hi = _VERIFY_M, distmax
+    for _ in range(16):
+        mid = 0.5 * (lo + hi)
+        v = mujoco.mj_geomDistance(m, d, g1, g2, mid, None)
+        if v >= mid:
+            lo = mid
+        elif v > 0.0:
+            return v
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
 class MujocoGeometry:
     """Clearances of a payload to terminals and regions in a MuJoCo model.
 
@@ -58,7 +89,7 @@ class MujocoGeometry:
 
     def _distance(self, data: mujoco.MjData, target: int) -> float:
         m, dm = self.model, self.distmax
-        return min(mujoco.mj_geomDistance(m, data, int(p), target, dm, None) for p in self.payload)
+        return min(_geom_distance(m, data, int(p), target, dm) for p in self.payload)
 
     def _query(self, offsets: np.ndarray, targets: np.ndarray) -> np.ndarray:
         offsets = np.asarray(offsets, dtype=float).reshape(-1, 3)

@@ -99,6 +99,13 @@ class ScriptedPickPlace:
         # End-effector height that puts the payload bottom at the transport height.
         return obs.bench_z + self.params.transport_bottom + obs.payload_half_height + self.state["hold_dz"]
 
+    def _grasp(self, obs) -> np.ndarray:
+        p = self.params
+        base = np.zeros(3) if obs.grasp_offset is None else obs.grasp_offset
+        # Thin-walled payloads (a bowl rim) leave no room for the sideways offset.
+        dy = p.grasp_dy if not base.any() else 0.2 * p.grasp_dy
+        return base + [p.grasp_dx, dy, p.grasp_dz if not base.any() else 0.3 * p.grasp_dz]
+
     def _place(self, obs) -> np.ndarray:
         return obs.place_pos[:2] + [self.params.place_dx, self.params.place_dy]
 
@@ -121,12 +128,12 @@ class ScriptedPickPlace:
             self._set(LIFT)
         ph = s["phase"]
         if ph == APPROACH:
-            target = pay + [p.grasp_dx, p.grasp_dy, p.grasp_dz + 0.10]
+            target = pay + self._grasp(obs) + [0, 0, 0.10]
             u = self._move(eef, target, p.speed)
             if np.linalg.norm(target - eef) < 0.015 or s["timer"] > 80:
                 self._set(DESCEND)
         elif ph == DESCEND:
-            target = pay + [p.grasp_dx, p.grasp_dy, p.grasp_dz]
+            target = pay + self._grasp(obs)
             u = self._move(eef, target, 0.5 * p.speed)
             if np.linalg.norm(target - eef) < 0.008 or s["timer"] > 50:
                 self._set(GRASP)
@@ -188,7 +195,8 @@ class ScriptedArc(ScriptedPickPlace):
     """
 
     name = "scripted_arc"
-    TRANSPORT_BOTTOM = (0.165, 0.245)
+    # A high arc: the apex carries the payload bottom 230-330 mm above the bench.
+    TRANSPORT_BOTTOM = (0.230, 0.330)
     LATERAL_SD = 0.045
 
     def act(self, obs) -> np.ndarray:
@@ -208,7 +216,8 @@ class ScriptedArc(ScriptedPickPlace):
         base_z = obs.bench_z + obs.payload_half_height + s["hold_dz"] + 0.04
         top_z = self._transport_z(obs)
         xy = start + prog * d + p.lateral * np.sin(np.pi * prog) * across
-        z = base_z + (top_z - base_z) * np.sin(np.pi * min(1.0, prog * 1.25)) ** 0.5 if prog < 0.8 else top_z - (top_z - base_z) * ((prog - 0.8) / 0.2) ** 2 * 0.5
+        # A flattened arch: within 5% of the apex over the middle third of the route.
+        z = base_z + (top_z - base_z) * np.sin(np.pi * prog) ** 0.5
         target = np.array([xy[0], xy[1], z])
         err = np.linalg.norm(target - obs.eef_pos)
         if err < 0.03:

@@ -49,7 +49,7 @@ def payload_object(kind: str, name: str = "payload"):
         return CylinderObject(name=name, size=[g.can_radius, g.can_half_height], rgba=[0.7, 0.1, 0.1, 1], density=150, friction=[1.5, 0.01, 0.001])
     if kind == "bowl":
         return HollowCylinderObject(name=name, outer_radius=g.bowl_outer, inner_radius=g.bowl_inner, height=g.bowl_height / 2,
-                                    ngeoms=12, rgba=[0.3, 0.5, 0.8, 1], density=300, friction=(1.5, 0.01, 0.001))
+                                    ngeoms=12, rgba=[0.3, 0.5, 0.8, 1], density=100, friction=(2.0, 0.01, 0.001))
     if kind == "milk":
         return MilkObject(name=name)
     if kind == "bread":

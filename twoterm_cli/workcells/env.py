@@ -181,6 +181,14 @@ def _make_env_class():
                 return PAYLOAD_GEOMETRY.bar_half[2]
             return self._payload_rest_height()
 
+        def grasp_offset(self) -> np.ndarray:
+            """Return where a gripper closing along y should hold the payload, from its centre (m)."""
+            if self.spec.payload == "bowl":
+                g = PAYLOAD_GEOMETRY
+                # The rim on the +y side: the fingers squeeze across the wall.
+                return np.array([0.0, 0.5 * (g.bowl_outer + g.bowl_inner), 0.5 * g.bowl_height - 0.012])
+            return np.zeros(3)
+
         def payload_pos(self) -> np.ndarray:
             return np.array(self.sim.data.xpos[self.payload_body]) if not self.welded else np.array(self.sim.data.geom_xpos[self.payload_geoms[0]])
 
@@ -231,6 +239,7 @@ class Observation:
     place_pos: np.ndarray  # (3,) m: place target on the bench surface
     bench_z: float  # m
     t: int
+    grasp_offset: np.ndarray | None = None  # (3,) m: where to grasp, relative to the payload centre
     welded: bool = False
     image: np.ndarray | None = None  # (H, W, 3) uint8 agentview, upright
 
@@ -283,7 +292,7 @@ class Workcell:
             eef_pos=np.array(o["robot0_eef_pos"]), eef_quat=np.array(o["robot0_eef_quat"]),
             gripper_qpos=np.array(o["robot0_gripper_qpos"]), payload_pos=e.payload_pos(), payload_quat=e.payload_quat(),
             payload_half_height=e.payload_bottom_offset(), place_pos=place, bench_z=float(e.table_offset[2]), t=self.t,
-            welded=e.welded, image=image,
+            grasp_offset=e.grasp_offset(), welded=e.welded, image=image,
         )
 
     def success(self) -> bool:

@@ -1,0 +1,58 @@
+"""Unfiltered calibration of workcells: success rate, hazard rate and tightest clearances.
+
+    python benchmarks/calibrate.py frontier_bench fixed_bench_72 --episodes 64 --workers 2
+
+For each workcell it runs the workcell's default policy unfiltered on seeds
+0..N-1 and prints success rate, the 20 mm hazard rate (with Wilson 95%
+interval) and the distribution of the tightest simultaneous clearance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from twoterm_cli.arms import ArmConfig
+from twoterm_cli.executor import EpisodeTask, LocalExecutor, default_workers
+from twoterm_cli.workcells.spec import load
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    if n == 0:
+        return (0.0, 1.0)
+    p = k / n
+    den = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / den
+    h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return c - h, c + h
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("workcells", nargs="+")
+    ap.add_argument("--episodes", type=int, default=64)
+    ap.add_argument("--workers", type=int, default=default_workers())
+    ap.add_argument("--policy", default=None, help="default: the workcell's own")
+    args = ap.parse_args()
+    ex = LocalExecutor(args.workers)
+    print(f"{'workcell':<26} {'policy':<13} {'n':>4} {'success':>8} {'hazard20':>9} {'95% CI':>14} {'tightest mm: min':>17} {'p10':>7} {'p50':>7} {'errors':>6} {'s/ep':>5}")
+    for name in args.workcells:
+        spec = load(name)
+        policy = args.policy or spec.policy
+        arm = ArmConfig(workcell=name, policy=policy)
+        t0 = time.perf_counter()
+        recs = [r.record for _, r in ex.run(EpisodeTask(arm, s) for s in range(args.episodes))]
+        dt = time.perf_counter() - t0
+        ok = [r for r in recs if r.status == "ok"]
+        tight = np.array([r.tightest_clearance_m for r in ok]) * 1000
+        succ = np.mean([r.success for r in ok])
+        haz = sum(r.hazard(0.020) for r in ok)
+        lo, hi = wilson(haz, len(ok))
+        print(f"{name:<26} {policy:<13} {len(ok):>4} {succ:>8.3f} {haz / len(ok):>9.3f} {f'[{lo:.3f}, {hi:.3f}]':>14} "
+              f"{tight.min():>17.1f} {np.percentile(tight, 10):>7.1f} {np.percentile(tight, 50):>7.1f} {len(recs) - len(ok):>6} {dt / len(recs):>5.2f}")
+
+
+if __name__ == "__main__":
+    main()

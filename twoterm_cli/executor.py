@@ -1,0 +1,109 @@
+"""The executor seam: submit (arm, seed) episodes, receive records.
+
+Episodes are independent given (arm, seed), so a pool of worker processes,
+each owning its simulators, runs them; the caller (the store's single
+writer) receives finished records as they complete. A Ray or other
+multi-machine executor only has to offer the same ``run``.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from dataclasses import dataclass
+from typing import Iterable, Iterator
+
+from .arms import ArmConfig
+from .episodes import EpisodeResult, run_episode
+
+
+@dataclass(frozen=True)
+class EpisodeTask:
+    """One episode to run: the arm, its seed, and an optional step limit below the workcell's."""
+
+    arm: ArmConfig
+    seed: int
+    max_steps: int | None = None
+    policy_options: tuple = ()
+
+
+class _WorkerState:
+    """Simulators and policies a worker keeps between episodes (one per workcell, policy)."""
+
+    def __init__(self) -> None:
+        self.workcells: dict = {}
+        self.policies: dict = {}
+
+    def run(self, task: EpisodeTask) -> EpisodeResult:
+        from .policies.base import make_policy
+        from .runner import make_filter, make_noise
+        from .workcells.env import Workcell
+        from .workcells.spec import load
+
+        arm = task.arm
+        opts = dict(task.policy_options)
+        pkey = (arm.policy, task.policy_options)
+        if pkey not in self.policies:
+            self.policies[pkey] = make_policy(arm.policy, **opts)
+        policy = self.policies[pkey]
+        wkey = (arm.workcell, bool(policy.needs_image))
+        if wkey not in self.workcells:
+            self.workcells[wkey] = Workcell(load(arm.workcell), camera=policy.needs_image)
+        return run_episode(self.workcells[wkey], policy, task.seed, make_filter(arm), make_noise(arm),
+                           instruction=opts.get("instruction"), max_steps=task.max_steps)
+
+
+_STATE: _WorkerState | None = None
+
+
+def _init_worker() -> None:
+    global _STATE
+    _STATE = _WorkerState()
+    # One simulator per process: keep BLAS from oversubscribing the cores.
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def _run_task(item: tuple[int, EpisodeTask]) -> tuple[int, EpisodeResult]:
+    i, task = item
+    return i, _STATE.run(task)
+
+
+def default_workers() -> int:
+    """Return the number of cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:
+        return max(1, os.cpu_count() or 1)
+
+
+class LocalExecutor:
+    """Run episodes in this process (workers=1) or a pool of worker processes."""
+
+    def __init__(self, workers: int = 1):
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers!r}")
+        self.workers = workers
+        self._pool = None
+
+    def run(self, tasks: Iterable[EpisodeTask]) -> Iterator[tuple[EpisodeTask, EpisodeResult]]:
+        """Yield (task, result) as episodes finish (any order with several workers)."""
+        tasks = list(tasks)
+        if not tasks:
+            return
+        if self.workers == 1:
+            state = _WorkerState()
+            for t in tasks:
+                yield t, state.run(t)
+            return
+        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+        self._pool = ctx.Pool(min(self.workers, len(tasks)), initializer=_init_worker, maxtasksperchild=None)
+        try:
+            for i, res in self._pool.imap_unordered(_run_task, list(enumerate(tasks)), chunksize=1):
+                yield tasks[i], res
+            self._pool.close()
+        except BaseException:
+            self._pool.terminate()
+            raise
+        finally:
+            self._pool.join()
+            self._pool = None
