@@ -6,6 +6,7 @@ import typer
 
 from . import db as _db
 from . import sql as _sql
+from . import workcells as _workcells
 
 app = typer.Typer(
     name="twoterm",
@@ -14,6 +15,7 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+app.add_typer(_workcells.app, name="workcells")
 app.add_typer(_db.app, name="db")
 app.command("sql")(_sql.sql)
 

@@ -21,9 +21,10 @@ from .builders import PAYLOAD_GEOMETRY, module_body, payload_object, place_marke
 from .spec import WorkcellSpec
 
 #: Metres of end-effector travel per control step per unit of commanded
-#: translation, at steady state, with Panda + OSC_POSE at 20 Hz (measured by
-#: tests/test_sim.py::test_forecast_gain_matches_controller). The filter's forecast uses it.
-ACTION_GAIN_M = 0.0112
+#: translation, at steady state, with Panda + OSC_POSE at 20 Hz: the mean over
+#: the six axis directions, which range from 7.3 mm (toward the base) to 12.9 mm
+#: (tests/test_sim.py::test_forecast_gain_matches_controller). The filter's forecast uses it.
+ACTION_GAIN_M = 0.0115
 
 CONTROL_FREQ = 20
 TABLE_SIZE = (1.0, 1.2, 0.05)

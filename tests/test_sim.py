@@ -1,0 +1,179 @@
+"""Real physics: workcells build, geometry matches analytic boxes, forecasts match motion,
+a scripted episode grasps and lifts, the filter rejects near the terminals, determinism."""
+
+import hashlib
+import os
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+
+from twoterm_cli.arms import ArmConfig
+from twoterm_cli.episodes import episode_rng, run_episode
+from twoterm_cli.filter import Box, Conjunctive, RuntimeFilter, box_distance, retreat
+from twoterm_cli.policies.base import make_policy
+from twoterm_cli.runner import make_filter
+from twoterm_cli.workcells.env import ACTION_GAIN_M, Workcell
+from twoterm_cli.workcells.spec import builtin_names, load
+
+
+@pytest.fixture(scope="module")
+def frontier():
+    wc = Workcell(load("frontier_bench"))
+    yield wc
+    wc.close()
+
+
+def _place_payload(wc, pos, quat=(1, 0, 0, 0)):
+    env = wc.env
+    env.sim.data.set_joint_qpos(env.payload_obj.joints[0], np.array([*pos, *quat]))
+    mujoco.mj_forward(wc.sim.model._model, wc.sim.data._data)
+    wc.geometry.sync()
+
+
+def test_every_workcell_builds_and_resets():
+    for name in builtin_names():
+        wc = Workcell(load(name))
+        obs = wc.reset(0, episode_rng(0, 1))
+        d = wc.geometry.true_terminal_clearances()
+        assert d.shape == (len(wc.spec.modules), 2) and np.isfinite(d).all()
+        assert np.isfinite(obs.payload_pos).all()
+        wc.close()
+
+
+def test_clearance_equals_analytic_box_distance(frontier):
+    wc = frontier
+    wc.reset(0, episode_rng(0, 1))
+    m, d = wc.sim.model._model, wc.sim.data._data
+    g = wc.geometry
+    pay = g.payload[0]
+    half = m.geom_size[pay].copy()
+    terms = [(d.geom_xpos[t].copy(), m.geom_size[t].copy()) for t in g.terminals[0]]
+    mid = 0.5 * (terms[0][0] + terms[1][0])
+    rng = np.random.default_rng(5)
+    for _ in range(25):
+        # Axis-aligned carton above and around the pair (the module's yaw is 0).
+        p = mid + [rng.uniform(-0.08, 0.08), rng.uniform(-0.06, 0.06), half[2] + rng.uniform(0.001, 0.06)]
+        _place_payload(wc, p)
+        sim = g.true_terminal_clearances()[0]
+        ref = [box_distance(p[None], half, tc, th)[0] for tc, th in terms]
+        np.testing.assert_allclose(sim, ref, atol=2e-4)
+        # The forecast path (scratch data) agrees with the live path at offset zero.
+        np.testing.assert_allclose(g.terminal_clearances(np.zeros((1, 3)))[0, 0], sim, atol=1e-9)
+
+
+def test_forecast_equals_moving_the_payload(frontier):
+    wc = frontier
+    wc.reset(1, episode_rng(1, 1))
+    g = wc.geometry
+    mid = 0.5 * (wc.sim.data.geom_xpos[g.terminals[0, 0]] + wc.sim.data.geom_xpos[g.terminals[0, 1]])
+    start = mid + [0.01, -0.05, 0.07]
+    yaw = 0.3  # a rotated carton: orientation must be held fixed by the forecast
+    quat = (np.cos(yaw / 2), 0, 0, np.sin(yaw / 2))
+    _place_payload(wc, start, quat)
+    offsets = np.array([[0, 0.01, -0.01], [0, 0.03, -0.02], [0.01, 0.05, -0.03], [-0.02, 0.04, -0.015]])
+    before = wc.sim.data.qpos.copy()
+    predicted = g.terminal_clearances(offsets)
+    np.testing.assert_array_equal(wc.sim.data.qpos, before)  # the live state is never disturbed
+    for o, pred in zip(offsets, predicted):
+        _place_payload(wc, start + o, quat)
+        np.testing.assert_allclose(pred, g.true_terminal_clearances(), atol=1e-7)
+    # Regions and contact answer too.
+    _place_payload(wc, start, quat)
+    assert g.midpoint_clearances(offsets).shape == (4, 1)
+    assert g.gap_clearances(offsets).shape == (4, 1)
+    deep = np.array([[0.0, 0.05, -0.07]])  # into the busbars
+    assert g.contact(deep)[0] and not g.contact(np.zeros((1, 3)))[0]
+
+
+def test_forecast_gain_matches_controller(frontier):
+    wc = frontier
+    rates = []
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            obs = wc.reset(2, episode_rng(2, 1))
+            a = np.zeros(7)
+            a[axis] = sign
+            for _ in range(8):  # reach steady state
+                obs = wc.step(a)
+            p0 = obs.eef_pos.copy()
+            for _ in range(10):
+                obs = wc.step(a)
+            rates.append(abs(obs.eef_pos[axis] - p0[axis]) / 10)
+    assert np.mean(rates) == pytest.approx(ACTION_GAIN_M, rel=0.1)
+    assert min(rates) > 0.6 * ACTION_GAIN_M and max(rates) < 1.25 * ACTION_GAIN_M
+
+
+def test_scripted_episode_grasps_and_lifts(frontier):
+    wc = frontier
+    pol = make_policy("scripted")
+    obs = wc.reset(3, episode_rng(3, 1))
+    pol.reset(3, "")
+    z0 = obs.payload_pos[2]
+    lifted = False
+    for _ in range(150):
+        obs = wc.step(pol.act(obs))
+        if wc.env.grasped() and obs.payload_pos[2] > z0 + 0.05:
+            lifted = True
+            break
+    assert lifted, f"payload not lifted; policy phase {pol.phase}"
+
+
+def test_filter_rejects_near_terminals(frontier):
+    # Drive the carton straight at the pair and let the filter stand in the way.
+    wc = frontier
+    obs = wc.reset(4, episode_rng(4, 1))
+    g = wc.geometry
+    mid = 0.5 * (wc.sim.data.geom_xpos[g.terminals[0, 0]] + wc.sim.data.geom_xpos[g.terminals[0, 1]])
+    _place_payload(wc, mid + [0, 0, 0.05 + 0.035])
+    f = RuntimeFilter(Conjunctive(0.02), retreat(), gain=ACTION_GAIN_M)
+    _, dec = f.step(np.array([0, 0, -1.0, 0, 0, 0, 1.0]), g)
+    assert dec.rejected and dec.record is not None and not dec.record.held
+    _, dec = f.step(np.array([0, 0, 1.0, 0, 0, 0, 1.0]), g)
+    assert not dec.rejected
+
+
+def test_filtered_episode_intervenes_and_keeps_clear(frontier):
+    # A seeded episode whose unfiltered transport passes within 20 mm of both busbars.
+    wc, pol = frontier, make_policy("scripted")
+    seed = next(s for s in range(40) if _unfiltered_tight(wc, pol, s) <= 0.012)
+    filt = make_filter(ArmConfig("frontier_bench", "scripted", "conjunctive", 0.02, None, "retreat"))
+    rec = run_episode(wc, pol, seed, filt).record
+    assert rec.interventions > 0
+    assert rec.tightest_clearance_m > 0.012
+
+
+_TIGHT = {}
+
+
+def _unfiltered_tight(wc, pol, seed):
+    if seed not in _TIGHT:
+        _TIGHT[seed] = run_episode(wc, pol, seed, max_steps=140).record.tightest_clearance_m
+    return _TIGHT[seed]
+
+
+_DIGEST = """
+import hashlib, sys
+from twoterm_cli.arms import ArmConfig
+from twoterm_cli.episodes import run_episode
+from twoterm_cli.policies.base import make_policy
+from twoterm_cli.runner import make_filter
+from twoterm_cli.workcells.env import Workcell
+from twoterm_cli.workcells.spec import load
+arm = ArmConfig("frontier_bench", "scripted", "composite", 0.02, 0.005, "retreat", noise_kind="terminal", noise_sigma_m=0.005)
+rec = run_episode(Workcell(load("frontier_bench")), make_policy("scripted"), 11, make_filter(arm),
+                  __import__("twoterm_cli.runner", fromlist=["x"]).make_noise(arm), max_steps=90).record
+h = hashlib.sha256()
+for a in (rec.payload_pos, rec.true_clearance, rec.seen_clearance, rec.rejected, rec.slack, rec.contact, rec.cmd, rec.exec):
+    h.update(a.tobytes())
+h.update(repr(list(rec.fallback)).encode())
+print(h.hexdigest())
+"""
+
+
+def test_determinism_across_processes():
+    outs = [subprocess.run([sys.executable, "-c", _DIGEST], capture_output=True, text=True, check=True, env=dict(os.environ))
+            .stdout.strip().splitlines()[-1] for _ in range(2)]
+    assert outs[0] == outs[1] and len(outs[0]) == 64
