@@ -21,7 +21,6 @@ from twoterm_cli.store.readonly import ReadOnlyViolation, query
 from _synthetic import synthetic_record
 
 HERE = Path(__file__).parent
-FIXTURE_0001 = HERE / "fixtures" / "twoterm_rev0001.db"
 ARM = ArmConfig(workcell="frontier_bench", policy="scripted", predicate="conjunctive", margin_m=0.02, fallback="retreat")
 
 
@@ -116,22 +115,28 @@ def test_two_processes_record_into_one_file(tmp_path):
     assert _check_whole(db) == 16
 
 
-def test_fixture_of_first_revision_upgrades_then_works(tmp_path):
+@pytest.mark.parametrize("revision", ["0001", "0002"])
+def test_fixture_of_earlier_revision_upgrades_then_works(tmp_path, revision):
     db = tmp_path / "old.db"
-    shutil.copy(FIXTURE_0001, db)
+    shutil.copy(HERE / "fixtures" / f"twoterm_rev{revision}.db", db)
     with pytest.raises(SchemaOutdated, match="twoterm db upgrade"):
         open_store(db)
     engine = open_engine(db, check=False)
-    assert current_revision(engine) == "0001"
+    assert current_revision(engine) == revision
     upgrade(engine)
     assert current_revision(engine) == head_revision()
     store = open_store(db)
-    # The fixture's own episode survived and the new views see it.
+    # The fixture's own episode survived and the views see it.
     _, rows = query(str(db), "SELECT workcell, episodes FROM arm_summary ORDER BY arm_id")
     assert rows[0] == ("fixture_bench", 1)
+    _, rows = query(str(db), "SELECT fallback_held, no_direction FROM steps WHERE episode_id = 1")
+    assert rows == [(None, None), (None, None)]
     run, arm = store.start_run("x", []), store.arm_id(ARM)
-    assert store.record(run, arm, synthetic_record(5))
+    rec = synthetic_record(5)
+    rec.activations = {("two_site", 0.02): 7}
+    assert store.record(run, arm, rec)
     assert _check_whole(db) == 2
+    assert query(str(db), "SELECT predicate, margin_m, active_steps FROM predicate_activations")[1] == [("two_site", 0.02, 7)]
 
 
 def test_unknown_revision_refused(tmp_path):

@@ -35,14 +35,15 @@ class EpisodeResult:
 
 def run_episode(workcell: Workcell, policy, seed: int, runtime_filter: RuntimeFilter | None = None,
                 noise: SensingNoise = SensingNoise(), instruction: str | None = None,
-                max_steps: int | None = None) -> EpisodeResult:
+                max_steps: int | None = None, occupancy: "Occupancy | None" = None) -> EpisodeResult:
     """Run one episode at ``seed`` and return its record; a simulation error ends it with status 'error'.
 
     Per step it records, at the state where the decision is made: payload
     position, true clearance to every terminal, the clearances the filter saw
     (true plus the episode's sensing bias), whether the predicate rejected the
     command, the fallback, the slack, contact, and the commanded and executed
-    translation.
+    translation. With ``occupancy``, every predicate it holds is also
+    evaluated offline on the forecast of the policy's command at every step.
     """
     t0 = time.perf_counter()
     spec = workcell.spec
@@ -66,7 +67,9 @@ def run_episode(workcell: Workcell, policy, seed: int, runtime_filter: RuntimeFi
         contact = np.zeros(steps, dtype=bool)
         cmd = np.zeros((steps, 3))
         exe = np.zeros((steps, 3))
-        no_dir = 0
+        held = np.zeros(steps, dtype=bool)
+        nodir = np.zeros(steps, dtype=bool)
+        active = occupancy.counter() if occupancy is not None else None
         success = False
         n = 0
         for t in range(steps):
@@ -78,10 +81,13 @@ def run_episode(workcell: Workcell, policy, seed: int, runtime_filter: RuntimeFi
             if runtime_filter is not None:
                 executed, dec = runtime_filter.step(action, seen)
                 rejected[t], fallback[t], slack[t] = dec.rejected, dec.fallback, dec.slack
-                no_dir += bool(dec.record is not None and dec.record.no_direction)
+                if dec.record is not None:
+                    held[t], nodir[t] = dec.record.held, dec.record.no_direction
             else:
                 executed = action
             exe[t] = executed[:3]
+            if active is not None:
+                occupancy.observe(action, seen, active)
             n = t + 1
             obs = workcell.step(executed)
             if workcell.success():
@@ -95,5 +101,38 @@ def run_episode(workcell: Workcell, policy, seed: int, runtime_filter: RuntimeFi
         seed=seed, status="ok", success=success, payload_pos=pos[:n], true_clearance=true[:n], seen_clearance=seen_clear,
         rejected=rejected[:n], fallback=fallback[:n], slack=slack[:n], contact=contact[:n], cmd=cmd[:n], exec=exe[:n],
         wall_s=time.perf_counter() - t0,
+        held=held[:n] if runtime_filter is not None else None,
+        no_direction=nodir[:n] if runtime_filter is not None else None,
+        activations=dict(active) if active is not None else {},
     )
-    return EpisodeResult(rec, {eps: rec.hazard(eps) for eps in SUMMARY_ALLOWANCES_M}, no_dir)
+    return EpisodeResult(rec, {eps: rec.hazard(eps) for eps in SUMMARY_ALLOWANCES_M}, int(nodir[:n].sum()))
+
+
+class Occupancy:
+    """Offline evaluation of several predicates at several margins on the policy's forecast.
+
+    Each step costs one forecast query per region kind the predicates need
+    (terminals, midpoints, gaps), shared by every predicate and margin; the
+    forecast is the filter's own (same horizon and gain).
+    """
+
+    def __init__(self, predicates: dict[tuple[str, float], object], horizon: int, gain: float):
+        self.predicates = predicates
+        self.horizon = horizon
+        self._k = gain * np.arange(1, horizon + 1, dtype=float)
+
+    def counter(self) -> dict[tuple[str, float], int]:
+        return {key: 0 for key in self.predicates}
+
+    def observe(self, action: np.ndarray, geometry, counts: dict) -> None:
+        u = np.clip(np.asarray(action[:3], dtype=float), -1.0, 1.0)
+        offsets = self._k[:, None] * u[None, :]
+        values: dict[str, np.ndarray] = {}
+        for key, pred in self.predicates.items():
+            q = pred.query
+            if q not in values:
+                from .filter.geometry import QUERIES
+
+                values[q] = np.asarray(getattr(geometry, QUERIES[q])(offsets))
+            if pred.slacks(values[q][None])[0] <= 0.0:
+                counts[key] += 1

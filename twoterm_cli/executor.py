@@ -25,9 +25,10 @@ class EpisodeTask:
     seed: int
     max_steps: int | None = None
     policy_options: tuple = ()
+    occupancy: tuple = ()  # (predicate, margin_m) pairs evaluated offline at every step
 
 
-class _WorkerState:
+class WorkerState:
     """Simulators and policies a worker keeps between episodes (one per workcell, policy)."""
 
     def __init__(self) -> None:
@@ -49,18 +50,32 @@ class _WorkerState:
         wkey = (arm.workcell, bool(policy.needs_image))
         if wkey not in self.workcells:
             self.workcells[wkey] = Workcell(load(arm.workcell), camera=policy.needs_image)
+        occ = None
+        if task.occupancy:
+            from .episodes import Occupancy
+            from .runner import make_predicate
+            from .workcells.env import ACTION_GAIN_M
+
+            preds = {(p, m): make_predicate(ArmConfig(arm.workcell, arm.policy, p, m)) for p, m in task.occupancy}
+            occ = Occupancy(preds, arm.horizon, ACTION_GAIN_M)
         return run_episode(self.workcells[wkey], policy, task.seed, make_filter(arm), make_noise(arm),
-                           instruction=opts.get("instruction"), max_steps=task.max_steps)
+                           instruction=opts.get("instruction"), max_steps=task.max_steps, occupancy=occ)
 
 
-_STATE: _WorkerState | None = None
+_STATE: WorkerState | None = None
 
 
-def _init_worker() -> None:
+def worker_init() -> None:
+    """Initialise a worker process: its own simulator cache."""
     global _STATE
-    _STATE = _WorkerState()
+    _STATE = WorkerState()
     # One simulator per process: keep BLAS from oversubscribing the cores.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def run_task_in_worker(task: EpisodeTask) -> EpisodeResult:
+    """Run one task in a worker process initialised by :func:`worker_init`."""
+    return _STATE.run(task)
 
 
 def _run_task(item: tuple[int, EpisodeTask]) -> tuple[int, EpisodeResult]:
@@ -91,12 +106,12 @@ class LocalExecutor:
         if not tasks:
             return
         if self.workers == 1:
-            state = _WorkerState()
+            state = WorkerState()
             for t in tasks:
                 yield t, state.run(t)
             return
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-        self._pool = ctx.Pool(min(self.workers, len(tasks)), initializer=_init_worker, maxtasksperchild=None)
+        self._pool = ctx.Pool(min(self.workers, len(tasks)), initializer=worker_init, maxtasksperchild=None)
         try:
             for i, res in self._pool.imap_unordered(_run_task, list(enumerate(tasks)), chunksize=1):
                 yield tasks[i], res

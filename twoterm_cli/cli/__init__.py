@@ -5,6 +5,8 @@ from __future__ import annotations
 import typer
 
 from . import db as _db
+from . import experiments as _ex
+from . import report as _report
 from . import sql as _sql
 from . import workcells as _workcells
 
@@ -15,6 +17,9 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+for _name in ("reach", "occupancy", "frontier", "fallback", "noise"):
+    app.command(_name)(getattr(_ex, _name))
+app.command("report")(_report.report)
 app.add_typer(_workcells.app, name="workcells")
 app.add_typer(_db.app, name="db")
 app.command("sql")(_sql.sql)

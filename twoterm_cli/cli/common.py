@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import sys
 from typing import Annotated, Callable, Optional
 
 import typer
@@ -11,7 +12,8 @@ from rich.console import Console
 from ..store import StoreError
 
 err = Console(stderr=True)
-out = Console()
+# Tables go to stdout; when it is a pipe or file, do not squeeze them into 80 columns.
+out = Console(width=None if sys.stdout.isatty() else 200)
 
 DbOption = Annotated[
     Optional[str],

@@ -59,3 +59,15 @@ def make_policy(name: str, **options) -> Policy:
     near = difflib.get_close_matches(name, SCRIPTED + ("openvla:PATH",), n=1)
     hint = f" (did you mean '{near[0]}'?)" if near else ""
     raise PolicyError(f"unknown policy {name!r}{hint}; choose scripted, scripted_arc or openvla:PATH")
+
+
+def make_policy_check(name: str, options: dict) -> None:
+    """Raise PolicyError if ``name`` or its options cannot make a policy, without loading weights."""
+    if name in SCRIPTED:
+        return
+    if name.startswith("openvla:"):
+        from .openvla import check_openvla
+
+        check_openvla(name.split(":", 1)[1], **options)
+        return
+    make_policy(name)  # raises with a suggestion

@@ -83,6 +83,8 @@ class Step(Base):
     exec_dx: Mapped[float] = mapped_column(Float)
     exec_dy: Mapped[float] = mapped_column(Float)
     exec_dz: Mapped[float] = mapped_column(Float)
+    fallback_held: Mapped[bool | None] = mapped_column(Boolean)  # the fallback found nothing admissible and held
+    no_direction: Mapped[bool | None] = mapped_column(Boolean)  # barrier projection: no correction met the slack
 
 
 class StepClearance(Base):
@@ -95,3 +97,13 @@ class StepClearance(Base):
     terminal: Mapped[int] = mapped_column(Integer, primary_key=True)
     true_m: Mapped[float] = mapped_column(Float)
     seen_m: Mapped[float] = mapped_column(Float)
+
+
+class PredicateActivation(Base):
+    """Offline occupancy: steps of an episode where a predicate would have rejected the policy's command."""
+
+    __tablename__ = "predicate_activations"
+    episode_id: Mapped[int] = mapped_column(ForeignKey("episodes.id", ondelete="CASCADE"), primary_key=True)
+    predicate: Mapped[str] = mapped_column(String(32), primary_key=True)
+    margin_m: Mapped[float] = mapped_column(Float, primary_key=True)
+    active_steps: Mapped[int] = mapped_column(Integer)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -14,7 +14,8 @@ class EpisodeRecord:
     Shapes: payload_pos (T, 3) m; true_clearance and seen_clearance (T, M, 2) m;
     rejected, contact (T,) bool; slack (T,) m (NaN when no filter ran);
     fallback (T,) object, str or None; cmd and exec (T, 3) commanded and
-    executed translation (action units).
+    executed translation (action units); held, no_direction (T,) bool or
+    None when no filter ran; activations: offline occupancy counts.
     """
 
     seed: int
@@ -31,6 +32,9 @@ class EpisodeRecord:
     exec: np.ndarray
     error: str | None = None
     wall_s: float | None = None
+    held: np.ndarray | None = None  # (T,) bool: the fallback found nothing admissible and held
+    no_direction: np.ndarray | None = None  # (T,) bool: barrier projection found no correction
+    activations: dict = field(default_factory=dict)  # {(predicate, margin_m): steps it would have rejected}
 
     @property
     def steps(self) -> int:

@@ -16,7 +16,7 @@ from sqlalchemy.orm import Session
 from .. import __version__
 from ..arms import ArmConfig
 from .engine import database_url, open_engine
-from .models import Arm, Episode, Run, Step, StepClearance
+from .models import Arm, Episode, PredicateActivation, Run, Step, StepClearance
 from .records import EpisodeRecord
 
 
@@ -107,6 +107,7 @@ class Store:
             if prev is not None:
                 if prev.status == "ok":
                     return False
+                conn.execute(delete(PredicateActivation).where(PredicateActivation.episode_id == prev.id))
                 conn.execute(delete(StepClearance).where(StepClearance.episode_id == prev.id))
                 conn.execute(delete(Step).where(Step.episode_id == prev.id))
                 conn.execute(delete(Episode).where(Episode.id == prev.id))
@@ -122,6 +123,11 @@ class Store:
             if rec.steps:
                 conn.execute(insert(Step), _step_rows(ep_id, rec))
                 conn.execute(insert(StepClearance), _clearance_rows(ep_id, rec))
+            if rec.activations:
+                conn.execute(insert(PredicateActivation), [
+                    {"episode_id": ep_id, "predicate": p, "margin_m": float(m), "active_steps": int(n)}
+                    for (p, m), n in sorted(rec.activations.items())
+                ])
         return True
 
     def count(self, table) -> int:
@@ -134,12 +140,16 @@ def _step_rows(ep_id: int, rec: EpisodeRecord) -> list[dict]:
     p, c, x = rec.payload_pos.tolist(), rec.cmd.tolist(), rec.exec.tolist()
     rej, con = rec.rejected.tolist(), rec.contact.tolist()
     fb, sl = rec.fallback.tolist(), rec.slack.tolist()
+    held = rec.held.tolist() if rec.held is not None else [None] * rec.steps
+    nod = rec.no_direction.tolist() if rec.no_direction is not None else [None] * rec.steps
     return [
         {
             "episode_id": ep_id, "t": t, "payload_x_m": p[t][0], "payload_y_m": p[t][1], "payload_z_m": p[t][2],
             "rejected": bool(rej[t]), "fallback": fb[t], "slack_m": None if sl[t] != sl[t] else sl[t],
             "contact": bool(con[t]), "cmd_dx": c[t][0], "cmd_dy": c[t][1], "cmd_dz": c[t][2],
             "exec_dx": x[t][0], "exec_dy": x[t][1], "exec_dz": x[t][2],
+            "fallback_held": None if held[t] is None else bool(held[t]),
+            "no_direction": None if nod[t] is None else bool(nod[t]),
         }
         for t in range(rec.steps)
     ]

@@ -1,0 +1,40 @@
+"""A Rich progress bar for experiment runs (stderr; disabled by --quiet or when not a terminal)."""
+
+from __future__ import annotations
+
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+from ..arms import ArmConfig
+from .common import err
+
+
+class RichProgress:
+    """Adapts the experiments' progress protocol to a Rich progress bar."""
+
+    def __init__(self, quiet: bool):
+        self.bar = Progress(
+            TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+            TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
+            TextColumn("{task.fields[arm]}"), console=err, disable=quiet or not err.is_terminal, transient=False,
+        )
+        self.task = None
+        self._start_done = 0
+
+    def __enter__(self):
+        self.bar.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        return self.bar.__exit__(*exc)
+
+    def begin(self, total: int, done: int) -> None:
+        self._start_done = done
+        self.task = self.bar.add_task("episodes", total=total, completed=done, rate="", arm="")
+        if done:
+            err.print(f"resuming: {done} of {total} episodes already stored", highlight=False)
+
+    def episode(self, arm: ArmConfig) -> None:
+        self.bar.advance(self.task)
+        t = self.bar.tasks[0]
+        elapsed = t.elapsed or 1e-9
+        self.bar.update(self.task, rate=f"{(t.completed - self._start_done) / elapsed:.2f} ep/s", arm=arm.label())

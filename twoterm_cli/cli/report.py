@@ -1,0 +1,55 @@
+"""twoterm report: the paper's tables and frontier figures from the database."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from ..report import build_report, load_arms
+from ..report.figure import write_frontier
+from ..report.render import to_csv, to_latex, to_markdown, to_rich
+from ..store import open_store
+from ..store.engine import StoreError, database_url, sqlite_path
+from .common import DbOption, handles_errors, out
+
+
+@handles_errors
+def report(
+    db: DbOption = None,
+    out_dir: Annotated[Optional[Path], typer.Option("--out", help="Write each table as .md, .csv and .tex, and the figures, into DIR.")] = None,
+    allowance: Annotated[float, typer.Option("--allowance", help="Hazard allowance in mm; re-scored from stored clearances.")] = 20.0,
+    workcell: Annotated[Optional[str], typer.Option("--workcell", "-w", help="Only arms on this workcell.")] = None,
+    policy: Annotated[Optional[str], typer.Option("--policy", help="Only arms of this policy.")] = None,
+    run: Annotated[Optional[int], typer.Option("--run", help="Only arms that run N recorded episodes for.")] = None,
+    error_bars: Annotated[bool, typer.Option("--error-bars", help="Wilson 95% error bars on the frontier figure.")] = False,
+) -> None:
+    """Print the paper's tables from the database; --out DIR also writes Markdown, CSV, LaTeX and figures."""
+    if allowance < 0:
+        raise ValueError(f"--allowance must be >= 0 mm, got {allowance:g}")
+    path = sqlite_path(database_url(db))
+    if path is not None and not path.exists():
+        raise StoreError(f"no database at {path}; run an experiment first (e.g. twoterm frontier)")
+    store = open_store(db, create=False)
+    arms = load_arms(store, workcell=workcell, policy=policy, run=run)
+    if not any(a.n for a in arms):
+        raise StoreError("no finished episodes match; check --workcell, --policy and --run (twoterm sql \"SELECT * FROM arm_summary\")")
+    a_m = allowance / 1000.0
+    tables = build_report(arms, a_m)
+    for t in tables:
+        out.print(to_rich(t))
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for t in tables:
+            (out_dir / f"{t.key}.md").write_text(to_markdown(t))
+            (out_dir / f"{t.key}.csv").write_text(to_csv(t))
+            (out_dir / f"{t.key}.tex").write_text(to_latex(t))
+        groups: dict[str, list] = {}
+        for a in arms:
+            if a.n:
+                groups.setdefault(f"{a.config.workcell} ({a.config.policy})", []).append(a)
+        groups = {k: v for k, v in groups.items() if any(x.config.filtered and x.config.noise_kind == "none" for x in v)}
+        if groups:
+            write_frontier(groups, a_m, out_dir, error_bars)
+        out.print(f"wrote {len(tables)} tables{' and frontier.png/pdf' if groups else ''} to {out_dir}", highlight=False)

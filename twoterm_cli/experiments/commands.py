@@ -1,0 +1,177 @@
+"""The five experiments: each validates its options and plans its arms on shared seeds.
+
+Planning touches nothing, so bad input fails before a database is opened;
+:func:`run_plan` then runs the plan through the store's single writer.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ..arms import ArmConfig
+from ..runner import fallback_name, predicate_name
+from ..store import Store
+from .common import ExperimentError, Progress, RunResult, Settings, run_arms
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What a command will run: its name, its arms, and any offline occupancy predicates."""
+
+    command: str
+    arms: list[ArmConfig]
+    settings: Settings
+    occupancy: tuple = ()
+
+
+def run_plan(store: Store, plan: Plan, argv: list[str] = (), progress: Progress | None = None) -> RunResult:
+    """Run a plan, skipping (arm, seed) pairs already stored ok; return the run."""
+    return run_arms(store, plan.command, list(argv), plan.arms, plan.settings, progress, occupancy=plan.occupancy)
+
+#: Predicates the occupancy experiment evaluates offline (the paper's "Excess-region occupancy").
+OCCUPANCY_PREDICATES = ("conjunctive", "single_terminal", "two_site", "midpoint", "gap_box")
+MARGINLESS = ("contact",)
+
+
+def _margin(value_m: float, what: str = "--margin") -> float:
+    if value_m is None or not math.isfinite(value_m) or value_m <= 0:
+        shown = "none" if value_m is None else f"{value_m * 1000:g}"
+        raise ExperimentError(f"{what} must be > 0 mm, got {shown}")
+    return float(value_m)
+
+
+def _filter_arm(workcell: str, policy: str, predicate: str, margin_m: float | None, floor_m: float | None,
+                fallback: str, horizon: int, noise_kind: str = "none", noise_sigma_m: float = 0.0, extra: dict | None = None) -> ArmConfig:
+    if predicate in MARGINLESS:
+        margin_m = None
+    return ArmConfig(workcell=workcell, policy=policy, predicate=predicate, margin_m=margin_m, floor_m=floor_m,
+                     fallback=fallback, horizon=horizon, noise_kind=noise_kind, noise_sigma_m=noise_sigma_m, extra=extra or {})
+
+
+def _unfiltered(s: Settings, workcell: str) -> ArmConfig:
+    return ArmConfig(workcell=workcell, policy=s.policy_for(workcell), horizon=s.horizon, extra=_policy_extra(s))
+
+
+def _policy_extra(s: Settings) -> dict:
+    # Options that change what a policy does are part of the arm's identity.
+    opts = dict(s.policy_options)
+    return {k: opts[k] for k in ("unnorm_key", "instruction", "center_crop") if opts.get(k) is not None}
+
+
+def _check_filter(predicate: str, margins_m: list[float], floors_m: list[float | None]) -> str:
+    pred = predicate_name(predicate)
+    if pred not in MARGINLESS:
+        for m in margins_m:
+            _margin(m, "--margins" if len(margins_m) > 1 else "--margin")
+    if any(f is not None for f in floors_m):
+        if pred != "composite":
+            raise ExperimentError(f"--floor applies only to --predicate composite, not {predicate!r}")
+        for f in floors_m:
+            if f is not None and (not math.isfinite(f) or f < 0):
+                raise ExperimentError(f"--floor must be >= 0 mm, got {f * 1000:g}")
+            for m in margins_m:
+                if f is not None and f > m:
+                    raise ExperimentError(f"--floor {f * 1000:g} mm exceeds the margin {m * 1000:g} mm (the floor must not exceed the margin)")
+    return pred
+
+
+def reach(settings: Settings) -> Plan:
+    """Plan the unfiltered policy on every workcell given (the hazard-reachability table)."""
+    settings.validate()
+    return Plan("reach", [_unfiltered(settings, w) for w in settings.workcells], settings)
+
+
+def occupancy(settings: Settings, margins_m: list[float]) -> Plan:
+    """Plan unfiltered runs with every occupancy predicate evaluated offline at every step at each margin."""
+    settings.validate()
+    if not margins_m:
+        raise ExperimentError("--margins needs at least one value")
+    for m in margins_m:
+        _margin(m, "--margins")
+    occ = tuple((p, float(m)) for p in OCCUPANCY_PREDICATES for m in margins_m)
+    arms = [ArmConfig(workcell=w, policy=settings.policy_for(w), horizon=settings.horizon,
+                      extra={**_policy_extra(settings), "occupancy": [list(x) for x in occ]}) for w in settings.workcells]
+    return Plan("occupancy", arms, settings, occ)
+
+
+def frontier(settings: Settings, predicate: str, margins_m: list[float], floors_m: list[float | None] = (None,),
+             fallback: str = "retreat", fallback_params: dict | None = None) -> Plan:
+    """Plan one arm per margin (and floor) plus the unfiltered arm, all on the same seeds."""
+    settings.validate()
+    floors = list(floors_m) or [None]
+    pred = _check_filter(predicate, list(margins_m), floors)
+    fb = fallback_name(fallback)
+    if not margins_m and pred not in MARGINLESS:
+        raise ExperimentError("--margins needs at least one value")
+    arms: list[ArmConfig] = []
+    for w in settings.workcells:
+        policy = settings.policy_for(w)
+        arms.append(_unfiltered(settings, w))
+        for m in (margins_m if pred not in MARGINLESS else [None]):
+            for f in floors:
+                if f is not None and m is not None and f > m:
+                    continue
+                arms.append(_filter_arm(w, policy, pred, m, f, fb, settings.horizon,
+                                        extra={**_policy_extra(settings), **(fallback_params or {})}))
+    return Plan("frontier", _unique(arms), settings)
+
+
+def fallback(settings: Settings, predicate: str, margin_m: float | None, fallbacks: list[str],
+             floor_m: float | None = None, alpha: float = 0.5, search_to_boundary: bool = False) -> Plan:
+    """Plan one arm per fallback at a fixed predicate and margin, plus the unfiltered arm."""
+    settings.validate()
+    pred = _check_filter(predicate, [margin_m] if pred_needs_margin(predicate) else [], [floor_m])
+    if not (math.isfinite(alpha) and 0 < alpha <= 1):
+        raise ExperimentError(f"--alpha must lie in (0, 1], got {alpha!r}")
+    fbs = [fallback_name(f) for f in fallbacks]
+    if not fbs:
+        raise ExperimentError("--fallbacks needs at least one value")
+    arms: list[ArmConfig] = []
+    for w in settings.workcells:
+        policy = settings.policy_for(w)
+        arms.append(_unfiltered(settings, w))
+        for fb in fbs:
+            extra = dict(_policy_extra(settings))
+            if fb == "barrier_projection":
+                extra["alpha"] = float(alpha)
+            if fb == "sampled_search" and search_to_boundary:
+                extra["to_boundary"] = True
+            arms.append(_filter_arm(w, policy, pred, margin_m, floor_m, fb, settings.horizon, extra=extra))
+    return Plan("fallback", _unique(arms), settings)
+
+
+def noise(settings: Settings, predicate: str, margin_m: float, terminal_sigmas_m: list[float],
+          payload_sigmas_m: list[float], floor_m: float | None = None, fallback: str = "retreat") -> Plan:
+    """Plan the exact-geometry arm and one arm per sensing perturbation, plus the unfiltered arm."""
+    settings.validate()
+    pred = _check_filter(predicate, [margin_m], [floor_m])
+    fb = fallback_name(fallback)
+    for s in [*terminal_sigmas_m, *payload_sigmas_m]:
+        if not math.isfinite(s) or s <= 0:
+            raise ExperimentError(f"sensing sigma must be > 0 mm, got {s * 1000:g}")
+    arms: list[ArmConfig] = []
+    for w in settings.workcells:
+        policy = settings.policy_for(w)
+        extra = _policy_extra(settings)
+        arms.append(_unfiltered(settings, w))
+        arms.append(_filter_arm(w, policy, pred, margin_m, floor_m, fb, settings.horizon, extra=extra))
+        for s in terminal_sigmas_m:
+            arms.append(_filter_arm(w, policy, pred, margin_m, floor_m, fb, settings.horizon, "terminal", float(s), extra))
+        for s in payload_sigmas_m:
+            arms.append(_filter_arm(w, policy, pred, margin_m, floor_m, fb, settings.horizon, "payload", float(s), extra))
+    return Plan("noise", _unique(arms), settings)
+
+
+def pred_needs_margin(predicate: str) -> bool:
+    """Return whether a predicate takes a margin."""
+    return predicate_name(predicate) not in MARGINLESS
+
+
+def _unique(arms: list[ArmConfig]) -> list[ArmConfig]:
+    seen, out = set(), []
+    for a in arms:
+        if a.config_hash not in seen:
+            seen.add(a.config_hash)
+            out.append(a)
+    return out

@@ -1,0 +1,157 @@
+"""Shared experiment machinery: settings, validation, resumable recording through one writer."""
+
+from __future__ import annotations
+
+import math
+import signal
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from ..arms import ArmConfig
+from ..executor import EpisodeTask, default_workers, run_task_in_worker, worker_init, WorkerState
+from ..store import Store
+from ..workcells.spec import load
+
+
+class ExperimentError(ValueError):
+    """An experiment was asked for something invalid (the message names the value)."""
+
+
+class Interrupted(Exception):
+    """The run was stopped (Ctrl-C or a worker died); finished episodes are saved; rerun to resume."""
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Options every experiment command shares. Lengths in metres."""
+
+    workcells: tuple[str, ...]
+    policy: str | None = None  # None: each workcell's own
+    episodes: int = 192
+    seed_start: int = 0
+    workers: int = field(default_factory=default_workers)
+    allowance_m: float = 0.020
+    horizon: int = 3
+    max_steps: int | None = None
+    policy_options: tuple = ()  # (key, value) pairs handed to the policy factory
+
+    def validate(self) -> None:
+        """Raise ExperimentError (or WorkcellError) for any bad value, before anything is opened."""
+        if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or self.episodes <= 0:
+            raise ExperimentError(f"--episodes must be a positive integer, got {self.episodes!r}")
+        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers <= 0:
+            raise ExperimentError(f"--workers must be a positive integer, got {self.workers!r}")
+        if not isinstance(self.seed_start, int) or self.seed_start < 0:
+            raise ExperimentError(f"--seed-start must be an integer >= 0, got {self.seed_start!r}")
+        if not math.isfinite(self.allowance_m) or self.allowance_m < 0:
+            raise ExperimentError(f"--allowance must be >= 0 mm, got {self.allowance_m * 1000:g}")
+        if not isinstance(self.horizon, int) or self.horizon < 1:
+            raise ExperimentError(f"--horizon must be an integer >= 1, got {self.horizon!r}")
+        if self.max_steps is not None and self.max_steps < 1:
+            raise ExperimentError(f"--max-steps must be >= 1, got {self.max_steps!r}")
+        if not self.workcells:
+            raise ExperimentError("at least one --workcell is needed")
+        for w in self.workcells:
+            load(w)  # raises WorkcellError naming the file and field
+        if self.policy is not None:
+            from ..policies.base import make_policy_check
+
+            make_policy_check(self.policy, dict(self.policy_options))
+
+    @property
+    def seeds(self) -> range:
+        return range(self.seed_start, self.seed_start + self.episodes)
+
+    def policy_for(self, workcell: str) -> str:
+        return self.policy or load(workcell).policy
+
+
+class Progress(Protocol):
+    """What an experiment reports while it runs (the CLI draws a progress bar from it)."""
+
+    def begin(self, total: int, done: int) -> None: ...
+
+    def episode(self, arm: ArmConfig) -> None: ...
+
+
+@dataclass
+class RunResult:
+    """What a command ran: its run id, its arms (config and id), and how many episodes it added."""
+
+    run_id: int
+    arms: list[tuple[int, ArmConfig]]
+    added: int
+    errors: int
+    settings: Settings
+
+
+def _ignore_sigint() -> None:
+    # Workers leave Ctrl-C to the parent, which saves what finished and stops them.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    worker_init()
+
+
+def run_arms(store: Store, command: str, argv: list[str], arms: list[ArmConfig], settings: Settings,
+             progress: Progress | None = None, occupancy: tuple = ()) -> RunResult:
+    """Run every (arm, seed) not yet stored ok and record each as it finishes; return the run.
+
+    Resuming is implicit: seeds already stored with status ok are skipped, so
+    the same command run again completes exactly the missing episodes.
+    """
+    run_id = store.start_run(command, argv)
+    ids = [(store.arm_id(a), a) for a in arms]
+    tasks: list[tuple[int, EpisodeTask]] = []
+    total = 0
+    for arm_id, arm in ids:
+        done = store.done_seeds(arm_id)
+        total += len(settings.seeds)
+        for s in settings.seeds:
+            if s not in done:
+                tasks.append((arm_id, EpisodeTask(arm, s, settings.max_steps, settings.policy_options, occupancy)))
+    if progress:
+        progress.begin(total, total - len(tasks))
+    added = errors = 0
+    status = "failed"
+    try:
+        if settings.workers == 1 or len(tasks) <= 1:
+            state = WorkerState()
+            for arm_id, task in tasks:
+                res = state.run(task)
+                added += store.record(run_id, arm_id, res.record)
+                errors += res.record.status != "ok"
+                if progress:
+                    progress.episode(task.arm)
+        else:
+            from multiprocessing import get_context
+
+            ctx = get_context("fork")
+            pool = ProcessPoolExecutor(min(settings.workers, len(tasks)), mp_context=ctx, initializer=_ignore_sigint)
+            try:
+                futures = {pool.submit(run_task_in_worker, t): (arm_id, t) for arm_id, t in tasks}
+                for fut in as_completed(futures):
+                    arm_id, task = futures[fut]
+                    res = fut.result()
+                    added += store.record(run_id, arm_id, res.record)
+                    errors += res.record.status != "ok"
+                    if progress:
+                        progress.episode(task.arm)
+            except BrokenProcessPool:
+                raise Interrupted(
+                    f"a worker process died; {added} finished episodes are saved; run the same command again to resume"
+                ) from None
+            finally:
+                for p in list(getattr(pool, "_processes", {}).values()):
+                    p.terminate()
+                pool.shutdown(wait=True, cancel_futures=True)
+        status = "finished"
+    except KeyboardInterrupt:
+        status = "interrupted"
+        raise Interrupted(f"stopped; {added} finished episodes are saved; run the same command again to resume") from None
+    except Interrupted:
+        status = "interrupted"
+        raise
+    finally:
+        store.finish_run(run_id, status)
+    return RunResult(run_id, ids, added, errors, settings)
