@@ -59,11 +59,11 @@ def _policy_extra(s: Settings) -> dict:
     return {k: opts[k] for k in ("unnorm_key", "instruction", "center_crop") if opts.get(k) is not None}
 
 
-def _check_filter(predicate: str, margins_m: list[float], floors_m: list[float | None]) -> str:
+def _check_filter(predicate: str, margins_m: list[float], floors_m: list[float | None], option: str = "--margin") -> str:
     pred = predicate_name(predicate)
     if pred not in MARGINLESS:
         for m in margins_m:
-            _margin(m, "--margins" if len(margins_m) > 1 else "--margin")
+            _margin(m, option)
     if any(f is not None for f in floors_m):
         if pred != "composite":
             raise ExperimentError(f"--floor applies only to --predicate composite, not {predicate!r}")
@@ -100,7 +100,7 @@ def frontier(settings: Settings, predicate: str, margins_m: list[float], floors_
     """Plan one arm per margin (and floor) plus the unfiltered arm, all on the same seeds."""
     settings.validate()
     floors = list(floors_m) or [None]
-    pred = _check_filter(predicate, list(margins_m), floors)
+    pred = _check_filter(predicate, list(margins_m), floors, "--margins")
     fb = fallback_name(fallback)
     if not margins_m and pred not in MARGINLESS:
         raise ExperimentError("--margins needs at least one value")

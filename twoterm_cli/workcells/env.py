@@ -37,17 +37,23 @@ class SimulationError(RuntimeError):
 
 def _quiet_robosuite() -> None:
     # robosuite logs warnings at import (no private macros file, missing
-    # optional packages) and at construction (controller parts this robot lacks).
+    # optional packages) and at construction (controller parts this robot
+    # lacks); none concern twoterm's use. A filter on its logger, installed
+    # before the import, drops them; TWOTERM_ROBOSUITE_LOGS=1 keeps them.
     import logging
 
     os.environ.setdefault("MUJOCO_GL", "egl")
+    if os.environ.get("TWOTERM_ROBOSUITE_LOGS") == "1":
+        return
     warnings.filterwarnings("ignore", module="robosuite")
-    import robosuite  # noqa: F401  (its import configures its logger; quiet it after)
-    from robosuite.utils.log_utils import ROBOSUITE_DEFAULT_LOGGER
+    logger = logging.getLogger("robosuite_logs")
+    if not any(isinstance(f, _BelowError) for f in logger.filters):
+        logger.addFilter(_BelowError())
 
-    ROBOSUITE_DEFAULT_LOGGER.setLevel(logging.ERROR)
-    for h in ROBOSUITE_DEFAULT_LOGGER.handlers:
-        h.setLevel(logging.ERROR)
+
+class _BelowError:
+    def filter(self, record) -> bool:
+        return record.levelno >= 40  # logging.ERROR
 
 
 def _make_env_class():
