@@ -55,7 +55,8 @@ def make_policy(name: str, **options) -> Policy:
     if name.startswith("openvla:"):
         from .openvla import OpenVLAPolicy
 
-        return OpenVLAPolicy.load(name.split(":", 1)[1], **options)
+        known = {k: v for k, v in options.items() if k in ("unnorm_key", "instruction", "trust_remote_code", "center_crop", "device")}
+        return OpenVLAPolicy.load(name.split(":", 1)[1], **known)
     near = difflib.get_close_matches(name, SCRIPTED + ("openvla:PATH",), n=1)
     hint = f" (did you mean '{near[0]}'?)" if near else ""
     raise PolicyError(f"unknown policy {name!r}{hint}; choose scripted, scripted_arc or openvla:PATH")
