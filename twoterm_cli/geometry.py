@@ -73,6 +73,10 @@ class MujocoGeometry:
         self.scratch = mujoco.MjData(model)
         self._base_xpos = np.zeros((len(self.payload), 3))
         self._others = np.unique(np.concatenate([self.terminals.ravel(), self.midpoints, self.gaps, self.obstacles]))
+        self._payload_mask = np.zeros(model.ngeom, dtype=bool)
+        self._payload_mask[self.payload] = True
+        self._obstacle_mask = np.zeros(model.ngeom, dtype=bool)
+        self._obstacle_mask[self.obstacles] = True
         self.sync()
 
     @property
@@ -123,12 +127,13 @@ class MujocoGeometry:
     def in_contact(self) -> bool:
         """Return whether the live payload touches any obstacle (from MuJoCo's contact list)."""
         d = self.data
-        if d.ncon == 0:
+        n = d.ncon
+        if n == 0:
             return False
-        g1, g2 = d.contact.geom1[: d.ncon], d.contact.geom2[: d.ncon]
-        pay = np.isin(g1, self.payload) | np.isin(g2, self.payload)
-        other = np.where(np.isin(g1, self.payload), g2, g1)
-        return bool((pay & np.isin(other, self.obstacles)).any())
+        g = d.contact.geom[:n]  # (n, 2) geom pairs
+        a, b = g[:, 0], g[:, 1]
+        pm, om = self._payload_mask, self._obstacle_mask
+        return bool(((pm[a] & om[b]) | (pm[b] & om[a])).any())
 
 
 @dataclass(frozen=True)

@@ -212,9 +212,9 @@ def _make_env_class():
             place = self.table_offset[:2] + np.array(self.spec.place_m)
             near = float(np.linalg.norm(p[:2] - place)) <= self.spec.place_radius_m
             low = p[2] - self.payload_bottom_offset() <= self.table_offset[2] + 0.03
-            if self.welded:
-                return bool(near and low)
-            return bool(near and low and not self.grasped())
+            if not (near and low):
+                return False  # checked every step: skip the costly grasp test while far away
+            return True if self.welded else not self.grasped()
 
         def reward(self, action=None):
             return float(self._check_success())
