@@ -177,3 +177,52 @@ def test_determinism_across_processes():
     outs = [subprocess.run([sys.executable, "-c", _DIGEST], capture_output=True, text=True, check=True, env=dict(os.environ))
             .stdout.strip().splitlines()[-1] for _ in range(2)]
     assert outs[0] == outs[1] and len(outs[0]) == 64
+
+
+@pytest.mark.parametrize("payload", ["milk", "bread", "cereal", "can", "bowl"])
+def test_other_payloads_build_and_measure(tmp_path, payload):
+    from importlib.resources import files
+
+    text = (files("twoterm_cli.builtin_workcells") / "frontier_bench.toml").read_text()
+    p = tmp_path / f"{payload}.toml"
+    p.write_text(text.replace('payload = "carton"', f'payload = "{payload}"'))
+    wc = Workcell(load(str(p)))
+    obs = wc.reset(0, episode_rng(0, 1))
+    d = wc.geometry.true_terminal_clearances()
+    assert np.isfinite(d).all() and (d > 0.05).all()  # resting at the pick, far from the pair
+    for _ in range(5):
+        obs = wc.step(np.zeros(7))
+    assert np.isfinite(obs.payload_pos).all() and obs.payload_pos[2] > obs.bench_z
+    wc.close()
+
+
+def test_simulation_error_ends_episode_with_status_error(frontier, monkeypatch):
+    from twoterm_cli.workcells.env import SimulationError
+
+    calls = {"n": 0}
+    real = frontier.step
+
+    def failing(action):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise SimulationError("non-finite state at step 3")
+        return real(action)
+
+    monkeypatch.setattr(frontier, "step", failing)
+    rec = run_episode(frontier, make_policy("scripted"), 0, max_steps=10).record
+    assert rec.status == "error" and "non-finite" in rec.error and rec.steps == 0
+
+
+def test_snapshot_state_round_trip(frontier):
+    # Episode state is plain data: simulator state through mj_getState, policy state as dicts.
+    wc, pol = frontier, make_policy("scripted")
+    obs = wc.reset(5, episode_rng(5, 1))
+    pol.reset(5, "")
+    for _ in range(30):
+        obs = wc.step(pol.act(obs))
+    sim_state, pol_state = wc.get_state(), pol.get_state()
+    a1 = [pol.act(obs) for _ in range(3)]
+    pol.set_state(pol_state)
+    a2 = [pol.act(obs) for _ in range(3)]
+    np.testing.assert_array_equal(np.array(a1), np.array(a2))
+    assert sim_state.ndim == 1 and sim_state.size > 10

@@ -205,3 +205,28 @@ def test_database_url_forms(tmp_path, monkeypatch):
     monkeypatch.setenv("TWOTERM_DB", str(tmp_path / "e.db"))
     assert database_url(None) == f"sqlite:///{tmp_path / 'e.db'}"
     assert database_url("postgresql+psycopg://u@h/db") == "postgresql+psycopg://u@h/db"
+
+
+def test_db_and_sql_commands(tmp_path):
+    from typer.testing import CliRunner
+
+    from twoterm_cli.cli import app
+
+    db = tmp_path / "old.db"
+    shutil.copy(HERE / "fixtures" / "twoterm_rev0001.db", db)
+    r = CliRunner().invoke(app, ["sql", "SELECT 1", "--db", str(db)])
+    assert r.exit_code == 0  # reading needs no upgrade
+    r = CliRunner().invoke(app, ["db", "info", "--db", str(db)])
+    assert r.exit_code == 0 and "0001" in r.output and "needs `twoterm db upgrade`" in r.output
+    r = CliRunner().invoke(app, ["db", "upgrade", "--db", str(db)])
+    assert r.exit_code == 0 and f"0001 -> {head_revision()}" in r.output
+    r = CliRunner().invoke(app, ["db", "info", "--db", str(db)])
+    assert "current" in r.output and "episodes" in r.output
+    r = CliRunner().invoke(app, ["sql", "SELECT seed, status FROM episodes", "--db", str(db), "--format", "csv"])
+    assert r.exit_code == 0 and r.output.splitlines()[:2] == ["seed,status", "0,ok"]
+    r = CliRunner().invoke(app, ["sql", "SELECT seed FROM episodes", "--db", str(db), "--format", "json"])
+    assert r.exit_code == 0 and '"seed": 0' in r.output
+    r = CliRunner().invoke(app, ["sql", "DELETE FROM episodes", "--db", str(db)])
+    assert r.exit_code == 2 and "read-only" in r.output
+    r = CliRunner().invoke(app, ["db", "info", "--db", str(tmp_path / "nope.db")])
+    assert r.exit_code == 2 and "no database" in r.output
