@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Iterable, Iterator
 
@@ -65,10 +68,16 @@ class WorkerState:
 _STATE: WorkerState | None = None
 
 
+class WorkerDied(RuntimeError):
+    """A worker process died (killed or crashed); episodes it was running are lost, finished ones are not."""
+
+
 def worker_init() -> None:
-    """Initialise a worker process: its own simulator cache."""
+    """Initialise a worker process: its own simulator cache; Ctrl-C is left to the parent."""
     global _STATE
     _STATE = WorkerState()
+    # The parent saves what finished and stops the workers.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     # One simulator per process: keep BLAS from oversubscribing the cores.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -76,11 +85,6 @@ def worker_init() -> None:
 def run_task_in_worker(task: EpisodeTask) -> EpisodeResult:
     """Run one task in a worker process initialised by :func:`worker_init`."""
     return _STATE.run(task)
-
-
-def _run_task(item: tuple[int, EpisodeTask]) -> tuple[int, EpisodeResult]:
-    i, task = item
-    return i, _STATE.run(task)
 
 
 def default_workers() -> int:
@@ -92,33 +96,37 @@ def default_workers() -> int:
 
 
 class LocalExecutor:
-    """Run episodes in this process (workers=1) or a pool of worker processes."""
+    """Run episodes in this process (workers=1) or in a pool of worker processes on this machine."""
 
     def __init__(self, workers: int = 1):
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers!r}")
         self.workers = workers
-        self._pool = None
 
     def run(self, tasks: Iterable[EpisodeTask]) -> Iterator[tuple[EpisodeTask, EpisodeResult]]:
-        """Yield (task, result) as episodes finish (any order with several workers)."""
+        """Yield (task, result) as episodes finish (any order with several workers).
+
+        Raises WorkerDied if a worker process dies; closing the generator
+        (or Ctrl-C in the caller) stops the workers.
+        """
         tasks = list(tasks)
         if not tasks:
             return
-        if self.workers == 1:
+        if self.workers == 1 or len(tasks) == 1:
             state = WorkerState()
             for t in tasks:
                 yield t, state.run(t)
             return
+        # fork: workers start fast and the parent holds no simulator to inherit.
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-        self._pool = ctx.Pool(min(self.workers, len(tasks)), initializer=worker_init, maxtasksperchild=None)
+        pool = ProcessPoolExecutor(min(self.workers, len(tasks)), mp_context=ctx, initializer=worker_init)
         try:
-            for i, res in self._pool.imap_unordered(_run_task, list(enumerate(tasks)), chunksize=1):
-                yield tasks[i], res
-            self._pool.close()
-        except BaseException:
-            self._pool.terminate()
-            raise
+            futures = {pool.submit(run_task_in_worker, t): t for t in tasks}
+            for fut in as_completed(futures):
+                yield futures[fut], fut.result()
+        except BrokenProcessPool:
+            raise WorkerDied("a worker process died") from None
         finally:
-            self._pool.join()
-            self._pool = None
+            for p in list((getattr(pool, "_processes", None) or {}).values()):
+                p.terminate()
+            pool.shutdown(wait=True, cancel_futures=True)

@@ -3,14 +3,11 @@
 from __future__ import annotations
 
 import math
-import signal
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Protocol
 
 from ..arms import ArmConfig
-from ..executor import EpisodeTask, default_workers, run_task_in_worker, worker_init, WorkerState
+from ..executor import EpisodeTask, LocalExecutor, WorkerDied, default_workers
 from ..store import Store
 from ..workcells.spec import load
 
@@ -87,12 +84,6 @@ class RunResult:
     settings: Settings
 
 
-def _ignore_sigint() -> None:
-    # Workers leave Ctrl-C to the parent, which saves what finished and stops them.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    worker_init()
-
-
 def run_arms(store: Store, command: str, argv: list[str], arms: list[ArmConfig], settings: Settings,
              progress: Progress | None = None, occupancy: tuple = ()) -> RunResult:
     """Run every (arm, seed) not yet stored ok and record each as it finishes; return the run.
@@ -102,56 +93,30 @@ def run_arms(store: Store, command: str, argv: list[str], arms: list[ArmConfig],
     """
     run_id = store.start_run(command, argv)
     ids = [(store.arm_id(a), a) for a in arms]
-    tasks: list[tuple[int, EpisodeTask]] = []
+    arm_of = {a.config_hash: i for i, a in ids}
+    tasks: list[EpisodeTask] = []
     total = 0
     for arm_id, arm in ids:
         done = store.done_seeds(arm_id)
         total += len(settings.seeds)
-        for s in settings.seeds:
-            if s not in done:
-                tasks.append((arm_id, EpisodeTask(arm, s, settings.max_steps, settings.policy_options, occupancy)))
+        tasks += [EpisodeTask(arm, s, settings.max_steps, settings.policy_options, occupancy) for s in settings.seeds if s not in done]
     if progress:
         progress.begin(total, total - len(tasks))
     added = errors = 0
     status = "failed"
     try:
-        if settings.workers == 1 or len(tasks) <= 1:
-            state = WorkerState()
-            for arm_id, task in tasks:
-                res = state.run(task)
-                added += store.record(run_id, arm_id, res.record)
-                errors += res.record.status != "ok"
-                if progress:
-                    progress.episode(task.arm)
-        else:
-            from multiprocessing import get_context
-
-            ctx = get_context("fork")
-            pool = ProcessPoolExecutor(min(settings.workers, len(tasks)), mp_context=ctx, initializer=_ignore_sigint)
-            try:
-                futures = {pool.submit(run_task_in_worker, t): (arm_id, t) for arm_id, t in tasks}
-                for fut in as_completed(futures):
-                    arm_id, task = futures[fut]
-                    res = fut.result()
-                    added += store.record(run_id, arm_id, res.record)
-                    errors += res.record.status != "ok"
-                    if progress:
-                        progress.episode(task.arm)
-            except BrokenProcessPool:
-                raise Interrupted(
-                    f"a worker process died; {added} finished episodes are saved; run the same command again to resume"
-                ) from None
-            finally:
-                for p in list(getattr(pool, "_processes", {}).values()):
-                    p.terminate()
-                pool.shutdown(wait=True, cancel_futures=True)
+        for task, res in LocalExecutor(settings.workers).run(tasks):
+            added += store.record(run_id, arm_of[task.arm.config_hash], res.record)
+            errors += res.record.status != "ok"
+            if progress:
+                progress.episode(task.arm)
         status = "finished"
+    except WorkerDied:
+        status = "interrupted"
+        raise Interrupted(f"a worker process died; {added} finished episodes are saved; run the same command again to resume") from None
     except KeyboardInterrupt:
         status = "interrupted"
         raise Interrupted(f"stopped; {added} finished episodes are saved; run the same command again to resume") from None
-    except Interrupted:
-        status = "interrupted"
-        raise
     finally:
         store.finish_run(run_id, status)
     return RunResult(run_id, ids, added, errors, settings)
