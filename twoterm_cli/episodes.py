@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .filter import RuntimeFilter
+from .filter.geometry import QUERIES
 from .geometry import BiasedGeometry, SensingNoise
 from .store.records import EpisodeRecord
 from .workcells.env import SimulationError, Workcell
@@ -131,8 +132,6 @@ class Occupancy:
         for key, pred in self.predicates.items():
             q = pred.query
             if q not in values:
-                from .filter.geometry import QUERIES
-
                 values[q] = np.asarray(getattr(geometry, QUERIES[q])(offsets))
             if pred.slacks(values[q][None])[0] <= 0.0:
                 counts[key] += 1

@@ -50,12 +50,12 @@ class Settings:
             raise ExperimentError(f"--max-steps must be >= 1, got {self.max_steps!r}")
         if not self.workcells:
             raise ExperimentError("at least one --workcell is needed")
+        from ..policies.base import make_policy_check
+
         for w in self.workcells:
             load(w)  # raises WorkcellError naming the file and field
-        if self.policy is not None:
-            from ..policies.base import make_policy_check
-
-            make_policy_check(self.policy, dict(self.policy_options))
+        for policy in {self.policy_for(w) for w in self.workcells}:
+            make_policy_check(policy, dict(self.policy_options))  # refuses before any episode starts
 
     @property
     def seeds(self) -> range:
