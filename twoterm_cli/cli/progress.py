@@ -18,6 +18,7 @@ class RichProgress:
             TextColumn("{task.fields[arm]}"), console=err, disable=quiet or not err.is_terminal, transient=False,
         )
         self.task = None
+        self.quiet = quiet
         self._start_done = 0
 
     def __enter__(self):
@@ -30,8 +31,8 @@ class RichProgress:
     def begin(self, total: int, done: int) -> None:
         self._start_done = done
         self.task = self.bar.add_task("episodes", total=total, completed=done, rate="", arm="")
-        if done:
-            err.print(f"resuming: {done} of {total} episodes already stored", highlight=False)
+        if done and not self.quiet:
+            err.print(f"{done} of {total} episodes already stored; running the other {total - done}", highlight=False)
 
     def episode(self, arm: ArmConfig) -> None:
         self.bar.advance(self.task)
