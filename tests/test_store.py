@@ -150,7 +150,7 @@ def test_unknown_revision_refused(tmp_path):
         open_store(db)
 
 
-def test_missing_or_readonly_directory(tmp_path):
+def test_missing_or_readonly_directory(tmp_path, monkeypatch):
     with pytest.raises(StoreError, match="does not exist"):
         open_store(tmp_path / "missing" / "t.db")
     ro = tmp_path / "ro"
@@ -158,9 +158,14 @@ def test_missing_or_readonly_directory(tmp_path):
     ro.chmod(0o500)
     try:
         if os.access(ro, os.W_OK):
-            pytest.skip("running as a user that can write anywhere")
+            # Root can write anywhere (as in CI); make the permission check answer as it would for a user.
+            import twoterm_cli.store.engine as engine
+
+            real = engine.os.access
+            monkeypatch.setattr(engine.os, "access", lambda p, mode: False if (mode & os.W_OK and str(p).startswith(str(ro))) else real(p, mode))
         with pytest.raises(StoreError, match="not writable"):
             open_store(ro / "t.db")
+        assert not (ro / "t.db").exists()
     finally:
         ro.chmod(0o700)
 
