@@ -1,13 +1,15 @@
 """Every command has help text; the top-level help lists the paper's subcommands."""
 
-import click
+import tomllib
+from pathlib import Path
+
 import typer
 from typer.testing import CliRunner
 
 from twoterm_cli.cli import app
 
 
-def _commands(group: click.Group, prefix=()):
+def _commands(group, prefix=()):
     for name, cmd in group.commands.items():
         yield (*prefix, name), cmd
         if hasattr(cmd, "commands"):
@@ -34,3 +36,12 @@ def test_top_level_help():
     assert r.exit_code == 0
     for c in ("reach", "occupancy", "frontier", "fallback", "noise", "report"):
         assert c in r.output
+
+
+def test_every_subpackage_is_shipped():
+    # The wheel lists its packages explicitly (workcells/ and migrations/ are mapped
+    # into it); a new subpackage missing from that list would vanish from an install.
+    root = Path(__file__).resolve().parents[1]
+    listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(root).parts) for p in (root / "twoterm_cli").rglob("__init__.py")}
+    assert found <= listed, f"not in pyproject.toml [tool.setuptools] packages: {sorted(found - listed)}"
