@@ -19,9 +19,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def short_workcell(tmp_path_factory):
-    from importlib.resources import files
+    from twoterm_cli._resources import workcells_dir
 
-    text = (files("twoterm_cli.builtin_workcells") / "frontier_bench.toml").read_text()
+    text = (workcells_dir() / "frontier_bench.toml").read_text()
     p = tmp_path_factory.mktemp("wc") / "short_bench.toml"
     p.write_text(text.replace('name = "frontier_bench"', 'name = "short_bench"').replace("max_steps = 300", "max_steps = 40"))
     return str(p)
@@ -106,9 +106,10 @@ def test_one_and_two_workers_identical(tmp_path, short_workcell):
     assert one == two and len(one) == 6
 
 
-def _spawn(args):
+def _spawn(args, cwd):
+    # cwd outside the checkout, so the installed package runs, as a user's would.
     return subprocess.Popen([sys.executable, "-m", "twoterm_cli", *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=dict(os.environ))
+                            text=True, env=dict(os.environ), cwd=cwd)
 
 
 def _wait_for_episodes(db, n, proc, timeout=120):
@@ -141,7 +142,7 @@ def test_interrupted_run_resumes_to_the_same_rows(tmp_path, short_workcell, how)
     ref = tmp_path / "ref.db"
     assert _cli(*args, "--db", ref)[0] == 0
     db = tmp_path / "cut.db"
-    p = _spawn([*args, "--db", db])
+    p = _spawn([*args, "--db", db], tmp_path)
     assert _wait_for_episodes(db, 2, p), p.communicate()
     if how == "parent":
         p.send_signal(signal.SIGINT)  # Ctrl-C

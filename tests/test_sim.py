@@ -173,17 +173,17 @@ print(h.hexdigest())
 """
 
 
-def test_determinism_across_processes():
-    outs = [subprocess.run([sys.executable, "-c", _DIGEST], capture_output=True, text=True, check=True, env=dict(os.environ))
+def test_determinism_across_processes(tmp_path):
+    outs = [subprocess.run([sys.executable, "-c", _DIGEST], capture_output=True, text=True, check=True, env=dict(os.environ), cwd=tmp_path)
             .stdout.strip().splitlines()[-1] for _ in range(2)]
     assert outs[0] == outs[1] and len(outs[0]) == 64
 
 
 @pytest.mark.parametrize("payload", ["milk", "bread", "cereal", "can", "bowl"])
 def test_other_payloads_build_and_measure(tmp_path, payload):
-    from importlib.resources import files
+    from twoterm_cli._resources import workcells_dir
 
-    text = (files("twoterm_cli.builtin_workcells") / "frontier_bench.toml").read_text()
+    text = (workcells_dir() / "frontier_bench.toml").read_text()
     p = tmp_path / f"{payload}.toml"
     p.write_text(text.replace('payload = "carton"', f'payload = "{payload}"'))
     wc = Workcell(load(str(p)))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-from importlib.resources import files
 from pathlib import Path
 
 from alembic import command
@@ -12,6 +11,8 @@ from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
 from sqlalchemy import Engine, create_engine, event, inspect
 from sqlalchemy.engine import make_url
+
+from .._resources import migrations_dir
 
 DEFAULT_DB = "twoterm.db"
 
@@ -58,7 +59,7 @@ def _sqlite_pragmas(dbapi_conn, _record) -> None:
 
 def _alembic_config() -> Config:
     cfg = Config()
-    cfg.set_main_option("script_location", str(files("twoterm_cli.migrations")))
+    cfg.set_main_option("script_location", str(migrations_dir()))
     return cfg
 
 

@@ -13,9 +13,10 @@ import hashlib
 import math
 import tomllib
 from dataclasses import dataclass, field
-from importlib.resources import files
 from pathlib import Path
 from typing import Any
+
+from .._resources import workcells_dir
 
 PAYLOADS = ("carton", "can", "bar", "bowl", "milk", "bread", "cereal")
 POLICIES = ("scripted", "scripted_arc")
@@ -251,7 +252,7 @@ DEFAULT_WORKCELL = "frontier_bench"
 
 
 def _builtin_dir():
-    return files("twoterm_cli.builtin_workcells")
+    return workcells_dir()
 
 
 def builtin_names() -> list[str]:
