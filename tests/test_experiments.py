@@ -138,7 +138,8 @@ def _children(pid):
 
 @pytest.mark.parametrize("how", ["parent", "worker"])
 def test_interrupted_run_resumes_to_the_same_rows(tmp_path, short_workcell, how):
-    args = ["frontier", "--predicate", "conj", "--margins", "20", "--episodes", 5, "--workers", 2, "--workcell", short_workcell, "--quiet"]
+    # Enough episodes that the run is still going when the signal arrives.
+    args = ["frontier", "--predicate", "conj", "--margins", "20", "--episodes", 12, "--workers", 2, "--workcell", short_workcell, "--quiet"]
     ref = tmp_path / "ref.db"
     assert _cli(*args, "--db", ref)[0] == 0
     db = tmp_path / "cut.db"
@@ -153,7 +154,7 @@ def test_interrupted_run_resumes_to_the_same_rows(tmp_path, short_workcell, how)
     assert "run the same command again" in err
     c = sqlite3.connect(db)
     partial = c.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
-    assert 2 <= partial < 10
+    assert 2 <= partial < 24
     assert c.execute("SELECT status FROM runs").fetchall() == [("interrupted",)]
     c.close()
     code, out = _cli(*args, "--db", db)
