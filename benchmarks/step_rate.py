@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import time
 
-import numpy as np
 
 from twoterm_cli.arms import ArmConfig
 from twoterm_cli.episodes import episode_rng, run_episode

@@ -1,7 +1,6 @@
 """Real physics: workcells build, geometry matches analytic boxes, forecasts match motion,
 a scripted episode grasps and lifts, the filter rejects near the terminals, determinism."""
 
-import hashlib
 import os
 import subprocess
 import sys
@@ -12,7 +11,7 @@ import pytest
 
 from twoterm_cli.arms import ArmConfig
 from twoterm_cli.episodes import episode_rng, run_episode
-from twoterm_cli.filter import Box, Conjunctive, RuntimeFilter, box_distance, retreat
+from twoterm_cli.filter import Conjunctive, RuntimeFilter, box_distance, retreat
 from twoterm_cli.policies.base import make_policy
 from twoterm_cli.runner import make_filter
 from twoterm_cli.workcells.env import ACTION_GAIN_M, Workcell
@@ -124,7 +123,7 @@ def test_scripted_episode_grasps_and_lifts(frontier):
 def test_filter_rejects_near_terminals(frontier):
     # Drive the carton straight at the pair and let the filter stand in the way.
     wc = frontier
-    obs = wc.reset(4, episode_rng(4, 1))
+    wc.reset(4, episode_rng(4, 1))
     g = wc.geometry
     mid = 0.5 * (wc.sim.data.geom_xpos[g.terminals[0, 0]] + wc.sim.data.geom_xpos[g.terminals[0, 1]])
     _place_payload(wc, mid + [0, 0, 0.05 + 0.035])

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from twoterm_cli.filter import Box, BoxWorld, Conjunctive, box_distance
+from twoterm_cli.filter import Box, BoxWorld, box_distance
 
 
 def _world(w: float, s: float, bar_half: float = 0.0) -> BoxWorld:

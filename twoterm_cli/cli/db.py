@@ -6,7 +6,6 @@ import typer
 from rich.table import Table
 
 from ..store import engine as store_engine
-from ..store.store import Store
 from .common import DbOption, handles_errors, out
 
 app = typer.Typer(help="Create, upgrade and inspect the results database.", no_args_is_help=True)

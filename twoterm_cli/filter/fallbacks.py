@@ -13,8 +13,6 @@ from typing import Callable, ClassVar, Protocol
 
 import numpy as np
 
-from . import _validate
-
 # The 26 neighbours of the origin on a cube grid, as unit directions: a fixed,
 # symmetric candidate set, so retreat does not depend on the command's direction.
 _GRID = np.array(
@@ -318,8 +316,3 @@ def sampled_search(to_boundary: bool = False) -> SampledSearch:
 def barrier_projection(alpha: float = 0.5) -> BarrierProjection:
     """Return the barrier-projection fallback with slack budget ``alpha`` in (0, 1]."""
     return BarrierProjection(alpha=alpha)
-
-
-def check_action(action: np.ndarray) -> np.ndarray:
-    """Return a validated copy-safe action array (translation first)."""
-    return _validate.action(action)
