@@ -106,10 +106,16 @@ def test_one_and_two_workers_identical(tmp_path, short_workcell):
     assert one == two and len(one) == 6
 
 
+def _interactive():
+    # A background job inherits SIGINT ignored, and Python then installs no
+    # Ctrl-C handler; restore the default, as in a terminal.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _spawn(args, cwd):
     # cwd outside the checkout, so the installed package runs, as a user's would.
     return subprocess.Popen([sys.executable, "-m", "twoterm_cli", *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=dict(os.environ), cwd=cwd)
+                            text=True, env=dict(os.environ), cwd=cwd, preexec_fn=_interactive)
 
 
 def _wait_for_episodes(db, n, proc, timeout=120):
