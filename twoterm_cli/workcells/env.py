@@ -138,9 +138,6 @@ def _make_env_class():
                 if m.geom_bodyid[i] in module_bodies and (m.geom_contype[i] or m.geom_conaffinity[i])
             ]
 
-        def _setup_observables(self):
-            return super()._setup_observables()
-
         # -- episodes ------------------------------------------------------------------------
         def _reset_internal(self):
             super()._reset_internal()
