@@ -81,7 +81,7 @@ def retreat_points(u: np.ndarray, oracle: Oracle, min_speed: float, escape: np.n
     """Return (C, 3) retreat candidates: escape direction, then the 26 grid directions, at retreat speed."""
     speed = max(float(np.sqrt(u @ u)), min_speed)
     e = escape_direction(oracle, np.zeros(3)) if escape is None else escape
-    dirs = _DIRECTIONS if not e.any() else np.vstack([e, _DIRECTIONS])
+    dirs = _DIRECTIONS if not e.any() else np.concatenate([e[None, :], _DIRECTIONS])
     return oracle.clip(speed * dirs)
 
 
@@ -181,7 +181,7 @@ class SampledSearch:
         # The gap: how far along u the forecast stays admissible. The first grid
         # round shares one batched query with the escape-direction probes.
         grid = self._GAP_GRID
-        first = oracle(np.vstack([grid[:, None] * u[None, :], _probes(np.zeros(3), self._EPS)]))
+        first = oracle(np.concatenate([grid[:, None] * u[None, :], self._EPS * _AXES]))
         e = _unit_gradient(first[len(grid):], self._EPS)[0]
         s_b = _boundary_scale(oracle, u, grid, first[: len(grid)] > 0.0)
         s = s_b if self.to_boundary else 0.5 * s_b
@@ -191,7 +191,7 @@ class SampledSearch:
             return oracle.clip(scaled)
         b = np.array(self._BLENDS)[:, None]
         blends = (1.0 - b) * u[None, :] + b * speed * e[None, :]
-        return oracle.clip(np.vstack([scaled, blends]))
+        return oracle.clip(np.concatenate([scaled, blends]))
 
     def __call__(self, action: np.ndarray, oracle: Oracle, slack_u: float) -> tuple[np.ndarray, FallbackRecord]:
         u = action[:3]
@@ -232,6 +232,7 @@ class BarrierProjection:
     # Correction lengths (fractions of reach) tried along each direction; bisection refines.
     _LENGTHS: ClassVar[np.ndarray] = np.array([0.05, 0.15, 0.4, 1.0])
 
+
     def __post_init__(self) -> None:
         if not (np.isfinite(self.alpha) and 0.0 < self.alpha <= 1.0):
             raise ValueError(f"alpha must lie in (0, 1], got {self.alpha!r}")
@@ -240,7 +241,8 @@ class BarrierProjection:
         u = action[:3]
         # One query: the zero command (its forecast is the current pose, so its
         # slack is h0), gradient probes at u, escape probes at the current pose.
-        probes = oracle(np.vstack([np.zeros((1, 3)), _probes(u, self.eps), _probes(np.zeros(3), self.eps)]))
+        steps = self.eps * _AXES
+        probes = oracle(np.concatenate([_ZERO, u + steps, steps]))
         h0 = float(probes[0])
         required = (1.0 - self.alpha) * h0
 
@@ -254,17 +256,15 @@ class BarrierProjection:
         # Correction directions: the linearised constraint's gradient first, then
         # the fixed grid, because h is a min/max of clearances and one
         # linearisation can point along the wrong face of it.
-        dirs = _DIRECTIONS if gn < 1e-9 else np.vstack([g, _DIRECTIONS])
         lengths = self.reach * self._LENGTHS
-        cand = u[None, None, :] + lengths[None, :, None] * dirs[:, None, :]
-        pool = [cand.reshape(-1, 3)]
+        pool = [u + self.reach * _GRID_OFFSETS]
         if gn >= 1e-9:
             t_lin = min(max((max(required, 0.0) - slack_u) / gn, 1e-3), self.reach)
-            pool.append((u + t_lin * g)[None, :])
+            pool.append(u + np.append(lengths, t_lin)[:, None] * g)
         # The retreat points are feasible points of the same problem too; with
         # them in the pool the projection is never farther from u than retreat.
         pool.append(retreat_points(u, oracle, self.min_speed, escape=e))
-        pts = oracle.clip(np.vstack(pool))
+        pts = oracle.clip(np.concatenate(pool))
         s = oracle(pts)
         n += len(pts)
         ok = meets(s)
@@ -277,7 +277,7 @@ class BarrierProjection:
         direction = diff[i] / max(hi, 1e-12)
         lo = 0.0
         for _ in range(self.bisections):
-            t = np.linspace(lo, hi, self._GRID_POINTS + 1)[1:-1]
+            t = lo + (hi - lo) * _BISECT
             cand_t = oracle.clip(u[None, :] + t[:, None] * direction[None, :])
             st = oracle(cand_t)
             n += len(cand_t)
@@ -293,6 +293,12 @@ class BarrierProjection:
 
     def params(self) -> dict:
         return {"name": self.name, "alpha": self.alpha}
+
+
+# Constant candidate offsets, built once: the per-step path avoids rebuilding them.
+_ZERO = np.zeros((1, 3))
+_GRID_OFFSETS = (BarrierProjection._LENGTHS[None, :, None] * _DIRECTIONS[:, None, :]).reshape(-1, 3)
+_BISECT = np.arange(1, BarrierProjection._GRID_POINTS) / BarrierProjection._GRID_POINTS
 
 
 Fallback = Callable[[np.ndarray, Oracle, float], tuple[np.ndarray, FallbackRecord]]
