@@ -16,17 +16,8 @@ import numpy as np
 
 from twoterm_cli.arms import ArmConfig
 from twoterm_cli.executor import EpisodeTask, LocalExecutor, default_workers
+from twoterm_cli.stats import wilson
 from twoterm_cli.workcells.spec import load
-
-
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    if n == 0:
-        return (0.0, 1.0)
-    p = k / n
-    den = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / den
-    h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return c - h, c + h
 
 
 def main() -> None:

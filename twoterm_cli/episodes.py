@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .filter import RuntimeFilter
+from .filter import RuntimeFilter, displacements
 from .filter.geometry import QUERIES
 from .geometry import BiasedGeometry, SensingNoise
 from .store.records import EpisodeRecord
@@ -27,11 +27,20 @@ def episode_rng(seed: int, stream: int) -> np.random.Generator:
 
 @dataclass
 class EpisodeResult:
-    """An episode record plus summary figures the runner computed."""
+    """An episode record and the summary figures derived from it."""
 
     record: EpisodeRecord
-    hazards: dict[float, bool]
-    no_direction: int  # barrier-projection interventions that found no correction and held
+
+    @property
+    def hazards(self) -> dict[float, bool]:
+        """Return hazard flags at the summary allowances (10-50 mm)."""
+        return {eps: self.record.hazard(eps) for eps in SUMMARY_ALLOWANCES_M}
+
+    @property
+    def no_direction(self) -> int:
+        """Return the barrier-projection interventions that found no correction and held."""
+        nd = self.record.no_direction
+        return 0 if nd is None else int(nd.sum())
 
 
 def run_episode(workcell: Workcell, policy, seed: int, runtime_filter: RuntimeFilter | None = None,
@@ -96,8 +105,8 @@ def run_episode(workcell: Workcell, policy, seed: int, runtime_filter: RuntimeFi
                 break
     except SimulationError as exc:
         rec = EpisodeRecord.failed(seed, str(exc), M, time.perf_counter() - t0)
-        return EpisodeResult(rec, {}, 0)
-    seen_clear = true[:n] + bias[None] if noise.kind != "none" else true[:n].copy()
+        return EpisodeResult(rec)
+    seen_clear = true[:n] + bias[None]  # the bias is zero for exact geometry
     rec = EpisodeRecord(
         seed=seed, status="ok", success=success, payload_pos=pos[:n], true_clearance=true[:n], seen_clearance=seen_clear,
         rejected=rejected[:n], fallback=fallback[:n], slack=slack[:n], contact=contact[:n], cmd=cmd[:n], exec=exe[:n],
@@ -106,7 +115,7 @@ def run_episode(workcell: Workcell, policy, seed: int, runtime_filter: RuntimeFi
         no_direction=nodir[:n] if runtime_filter is not None else None,
         activations=dict(active) if active is not None else {},
     )
-    return EpisodeResult(rec, {eps: rec.hazard(eps) for eps in SUMMARY_ALLOWANCES_M}, int(nodir[:n].sum()))
+    return EpisodeResult(rec)
 
 
 class Occupancy:
@@ -120,14 +129,14 @@ class Occupancy:
     def __init__(self, predicates: dict[tuple[str, float], object], horizon: int, gain: float):
         self.predicates = predicates
         self.horizon = horizon
-        self._k = gain * np.arange(1, horizon + 1, dtype=float)
+        self.gain = gain
 
     def counter(self) -> dict[tuple[str, float], int]:
         return {key: 0 for key in self.predicates}
 
     def observe(self, action: np.ndarray, geometry, counts: dict) -> None:
         u = np.clip(np.asarray(action[:3], dtype=float), -1.0, 1.0)
-        offsets = self._k[:, None] * u[None, :]
+        offsets = displacements(u[None, :], self.horizon, self.gain)[0]
         values: dict[str, np.ndarray] = {}
         for key, pred in self.predicates.items():
             q = pred.query

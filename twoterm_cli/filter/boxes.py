@@ -82,11 +82,6 @@ class BoxWorld:
     def n_modules(self) -> int:
         return len(self.modules)
 
-    def moved(self, offset: np.ndarray) -> "BoxWorld":
-        """Return the same world with the payload displaced by ``offset`` (metres)."""
-        c = self._pc + np.asarray(offset, dtype=float)
-        return BoxWorld(Box(tuple(c), self.payload.half), self.modules, self.obstacles)
-
     def _centers(self, offsets: np.ndarray) -> np.ndarray:
         return self._pc[None, :] + np.asarray(offsets, dtype=float).reshape(-1, 3)
 

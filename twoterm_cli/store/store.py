@@ -10,7 +10,7 @@ from contextlib import contextmanager
 from datetime import datetime, timezone
 from typing import Iterator
 
-from sqlalchemy import Engine, delete, func, insert, select, update
+from sqlalchemy import Engine, delete, insert, select, update
 from sqlalchemy.orm import Session
 
 from .. import __version__
@@ -83,11 +83,6 @@ class Store:
             s.flush()
             return row.id
 
-    def arms(self) -> list[tuple[int, ArmConfig]]:
-        """Return every stored arm with its id."""
-        with self.session() as s:
-            return [(i, ArmConfig.from_json(j)) for i, j in s.execute(select(Arm.id, Arm.config_json).order_by(Arm.id))]
-
     # -- episodes -------------------------------------------------------------
     def done_seeds(self, arm_id: int) -> set[int]:
         """Return the seeds of ``arm_id`` already stored with status 'ok'."""
@@ -129,11 +124,6 @@ class Store:
                     for (p, m), n in sorted(rec.activations.items())
                 ])
         return True
-
-    def count(self, table) -> int:
-        """Return the number of rows of a model's table."""
-        with self.session() as s:
-            return int(s.scalar(select(func.count()).select_from(table)))
 
 
 def _step_rows(ep_id: int, rec: EpisodeRecord) -> list[dict]:

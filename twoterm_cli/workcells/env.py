@@ -128,8 +128,6 @@ def _make_env_class():
             self.terminal_geoms = [[g(f"twoterm_module{i}_busbar{j}") for j in (0, 1)] for i in range(len(self.spec.modules))]
             self.midpoint_geoms = [g(f"twoterm_module{i}_midpoint") for i in range(len(self.spec.modules))]
             self.gap_geoms = [g(f"twoterm_module{i}_gap") for i in range(len(self.spec.modules))]
-            gripper = self.robots[0].gripper["right"]
-            self.gripper_geoms = [m.geom_name2id(n) for n in gripper.contact_geoms]
             # Contact means touching another object: the modules' cases and busbars.
             # The bench the payload rests on, the robot and the payload itself do not count.
             module_bodies = set(self.module_bodies)
