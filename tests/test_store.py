@@ -115,7 +115,7 @@ def test_two_processes_record_into_one_file(tmp_path):
     assert _check_whole(db) == 16
 
 
-@pytest.mark.parametrize("revision", ["0001", "0002"])
+@pytest.mark.parametrize("revision", ["0001", "0002", "0003"])
 def test_fixture_of_earlier_revision_upgrades_then_works(tmp_path, revision):
     db = tmp_path / "old.db"
     shutil.copy(HERE / "fixtures" / f"twoterm_rev{revision}.db", db)
@@ -130,13 +130,16 @@ def test_fixture_of_earlier_revision_upgrades_then_works(tmp_path, revision):
     _, rows = query(str(db), "SELECT workcell, episodes FROM arm_summary ORDER BY arm_id")
     assert rows[0] == ("fixture_bench", 1)
     _, rows = query(str(db), "SELECT fallback_held, no_direction FROM steps WHERE episode_id = 1")
-    assert rows == [(None, None), (None, None)]
+    # Before 0003 the per-step fallback detail did not exist; the 0003 fixture held none.
+    assert set(rows) == ({(None, None)} if revision < "0003" else {(0, 0)})
+    _, rows = query(str(db), "SELECT inherited_steps, forecast_err_median_m FROM episodes WHERE id = 1")
+    assert rows == [(0, None)]
     run, arm = store.start_run("x", []), store.arm_id(ARM)
     rec = synthetic_record(5)
     rec.activations = {("two_site", 0.02): 7}
     assert store.record(run, arm, rec)
     assert _check_whole(db) == 2
-    assert query(str(db), "SELECT predicate, margin_m, active_steps FROM predicate_activations")[1] == [("two_site", 0.02, 7)]
+    assert ("two_site", 0.02, 7) in query(str(db), "SELECT predicate, margin_m, active_steps FROM predicate_activations")[1]
 
 
 def test_unknown_revision_refused(tmp_path):

@@ -24,6 +24,7 @@ class Run(Base):
     status: Mapped[str] = mapped_column(String(16))  # running | finished | interrupted | failed
     package_version: Mapped[str] = mapped_column(String(32))
     host: Mapped[str] = mapped_column(String(255))
+    pid: Mapped[int | None] = mapped_column(Integer)  # the process that ran it (stale-run detection)
 
 
 class Arm(Base):
@@ -41,7 +42,11 @@ class Arm(Base):
     horizon: Mapped[int] = mapped_column(Integer)
     noise_kind: Mapped[str] = mapped_column(String(16))
     noise_sigma_m: Mapped[float] = mapped_column(Float)
-    config_json: Mapped[str] = mapped_column(Text)
+    config_json: Mapped[str] = mapped_column(Text)  # the whole identity: ArmConfig.to_json()
+    workcell_digest: Mapped[str | None] = mapped_column(String(64))  # digest of the resolved workcell content
+    max_steps: Mapped[int | None] = mapped_column(Integer)  # effective cap on control steps per episode
+    backend: Mapped[str | None] = mapped_column(String(32))  # the stepping path (robosuite, lean)
+    policy_digest: Mapped[str | None] = mapped_column(String(64))  # checkpoint content hash; '' for scripted
 
 
 class Episode(Base):
@@ -62,6 +67,9 @@ class Episode(Base):
     tightest_clearance_m: Mapped[float | None] = mapped_column(Float)  # min over steps and pairs of the larger clearance
     n_modules: Mapped[int] = mapped_column(Integer)
     wall_s: Mapped[float | None] = mapped_column(Float)
+    forecast_err_median_m: Mapped[float | None] = mapped_column(Float)  # one-step forecast error while carried
+    forecast_err_p90_m: Mapped[float | None] = mapped_column(Float)
+    inherited_steps: Mapped[int] = mapped_column(Integer, default=0, server_default="0")  # taken from a shared trunk
 
 
 class Step(Base):

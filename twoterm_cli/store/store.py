@@ -55,7 +55,7 @@ class Store:
         with self.session() as s:
             run = Run(
                 command=command, argv=json.dumps(list(argv)), started_at=_now(), finished_at=None,
-                status="running", package_version=__version__, host=socket.gethostname(),
+                status="running", package_version=__version__, host=socket.gethostname(), pid=os.getpid(),
             )
             s.add(run)
             s.flush()
