@@ -80,22 +80,87 @@ def test_retreat_maximises_slack_among_admissible(predicate, rng):
     assert n > 20
 
 
+class FnOracle:
+    """An oracle over an analytic slack function of the translation (clipped to [-1, 1] first)."""
+
+    def __init__(self, f):
+        self.f = f
+        self.queries = 0
+
+    def clip(self, translations):
+        return np.clip(translations, -1.0, 1.0)
+
+    def __call__(self, translations):
+        u = self.clip(np.asarray(translations, dtype=float))
+        self.queries += len(u)
+        return np.array([self.f(x) for x in u])
+
+    def current(self):
+        return float(self.f(np.zeros(3)))
+
+
 @pytest.mark.parametrize("to_boundary", [False, True])
 @pytest.mark.parametrize("predicate", PREDICATES, ids=lambda p: p.name)
-def test_sampled_search_takes_first_admissible(predicate, to_boundary, rng):
+def test_sampled_search_sorts_by_deviation_and_takes_first_admissible(predicate, to_boundary, rng):
     fb = SampledSearch(to_boundary=to_boundary)
     n = 0
     for world, u, o, s in _rejected_cases(rng, predicate):
         cands = fb.candidates(u[:3], o, s)
+        dev = np.linalg.norm(cands - u[:3], axis=1)
+        assert (np.diff(dev) >= -1e-12).all()  # ordered by deviation from the command
         cs = o(cands)
         out, rec = fb(u, o, s)
         ok = np.flatnonzero(cs > 0)
         if ok.size:
             n += 1
             np.testing.assert_allclose(out[:3], cands[ok[0]])
+            # Nothing admissible deviates less than the executed candidate.
+            assert not (cs[dev < dev[ok[0]] - 1e-12] > 0).any()
         else:
             assert rec.held
     assert n > 20
+
+
+def test_sampled_search_prefers_a_small_blend_to_a_near_zero_step():
+    # Slack falls along +x (the command) and rises along +y (the escape): right at the
+    # boundary every scaled command is tiny, while a blend keeps most of u.
+    o = FnOracle(lambda x: 0.001 - 0.02 * x[0] + 0.02 * x[1])
+    u = np.array([1.0, 0.0, 0.0, 0, 0, 0, 1.0])
+    s = o(u[None, :3])[0]
+    assert s < 0
+    fb = SampledSearch()
+    cands = fb.candidates(u[:3], o, s)
+    out, rec = fb(u, o, s)
+    ok = cands[o(cands) > 0]
+    assert np.linalg.norm(out[:3] - u[:3]) == pytest.approx(np.linalg.norm(ok - u[:3], axis=1).min())
+    # A blend toward the escape, which deviates less than the near-zero scaled commands.
+    assert out[1] > 0 and out[0] > 0.1 and np.linalg.norm(out[:3] - u[:3]) < 0.95
+    assert not rec.held
+
+
+def test_almost_zero_translation_counts_as_held():
+    # Only tiny multiples of u are admissible and the escape blends are not: the executed
+    # step is under 5% of |u|, which the filter records as held whatever the fallback.
+    def h(x):
+        return 0.0005 - 0.02 * abs(x[0]) - 0.05 * abs(x[1]) - 0.05 * abs(x[2])
+
+    world_free = FnOracle(h)
+    u = np.array([1.0, 0.0, 0.0, 0, 0, 0, 1.0])
+    s = world_free(u[None, :3])[0]
+    out, rec = SampledSearch()(u, world_free, s)
+    assert not rec.held and 0 < np.linalg.norm(out[:3]) < 0.05  # the fallback itself says it moved
+
+    class Geo:  # one module whose slack is h(first offset / gain)
+        n_modules = 1
+
+        def terminal_clearances(self, offsets):
+            d = np.array([h(o / 0.01 / k) + 0.02 for o, k in zip(offsets, np.tile([1.0, 2.0, 3.0], len(offsets) // 3))])
+            return np.repeat(d[:, None, None], 2, axis=2)
+
+    f = RuntimeFilter(Conjunctive(0.02), SampledSearch(), horizon=3, gain=0.01)
+    executed, dec = f.step(u, Geo())
+    assert dec.rejected and np.linalg.norm(executed[:3]) < 0.05 * np.linalg.norm(u[:3])
+    assert dec.record.held
 
 
 def test_search_to_boundary_goes_further_along_u():
@@ -109,10 +174,65 @@ def test_search_to_boundary_goes_further_along_u():
     assert 0 > edge[2] and edge[2] < half[2] < 0  # both move down; the boundary one moves more
 
 
+@pytest.mark.parametrize("alpha", [0.5, 0.9])
+def test_barrier_projection_returns_the_bisected_point_on_its_projection_segment(alpha):
+    # A linear slack: one linearisation is exact, so the projected point is
+    # u + (r - h(u)) / |a|^2 a, and bisection moves back toward u along that segment.
+    a, b = np.array([0.01, 0.02, -0.015]), 0.004
+    o = FnOracle(lambda x: float(a @ x + b))
+    u = np.array([-0.5, -0.6, 0.4, 0.1, 0.2, 0.3, 1.0])
+    s = o(u[None, :3])[0]
+    assert s < 0
+    fb = BarrierProjection(alpha=alpha)
+    out, rec = fb(u, o, s)
+    h0, r = b, (1 - alpha) * b
+    p = u[:3] + ((r + fb.target_floor - s) / (a @ a)) * a
+    d = out[:3] - u[:3]
+    t = (d @ (p - u[:3])) / ((p - u[:3]) @ (p - u[:3]))
+    np.testing.assert_allclose(d, t * (p - u[:3]), atol=1e-12)  # on the segment u -> p
+    assert 0 < t <= 1 + 1e-12
+    h = o(out[None, :3])[0]
+    assert h >= r and h > 0 and rec.slack_after == pytest.approx(h)
+    # The closest point on the bisection grid: one grid step back toward u fails.
+    back = u[:3] + (t - 1 / 16 ** fb.bisections) * (p - u[:3])
+    assert o(back[None])[0] < r
+    assert not rec.held and not rec.no_direction
+    np.testing.assert_array_equal(out[3:], u[3:])
+
+
+def test_barrier_projection_reports_no_direction_and_holds():
+    u = np.array([0.3, -0.2, 0.1, 0, 0, 0, 1.0])
+    # Flat: the linearisation has no gradient.
+    o = FnOracle(lambda x: -0.01)
+    out, rec = BarrierProjection()(u, o, -0.01)
+    assert rec.held and rec.no_direction
+    np.testing.assert_array_equal(out[:3], 0.0)
+    # Curved so that every linearisation overshoots into the unsafe side: never admissible.
+    o = FnOracle(lambda x: -0.01 - 0.05 * abs(x[0] - 0.1))
+    out, rec = BarrierProjection(iterations=3)(u, o, o(u[None, :3])[0])
+    assert rec.held and rec.no_direction
+
+
+def test_barrier_projection_relinearises():
+    # Two faces: linearised at u only the first is active, and the point projected
+    # onto it violates the second; re-linearising there finds a correction.
+    def h(x):
+        return min(0.02 * x[1] + 0.002, 0.004 - 0.02 * x[0])
+
+    u = np.array([0.3, -0.5, 0.0, 0, 0, 0, 1.0])
+    o = FnOracle(h)
+    s = o(u[None, :3])[0]
+    _, once = BarrierProjection(iterations=1)(u, o, s)
+    assert once.held and once.no_direction
+    out, rec = BarrierProjection(iterations=3)(u, o, s)
+    assert not rec.held and not rec.no_direction
+    assert o(out[None, :3])[0] >= 0.5 * h(np.zeros(3))
+
+
 @pytest.mark.parametrize("alpha", [0.5, 0.9, 1.0])
 @pytest.mark.parametrize("predicate", PREDICATES, ids=lambda p: p.name)
-def test_barrier_projection_meets_required_slack_and_stays_close(predicate, alpha, rng):
-    fb, ret = BarrierProjection(alpha=alpha), Retreat()
+def test_barrier_projection_meets_required_slack(predicate, alpha, rng):
+    fb = BarrierProjection(alpha=alpha)
     found = 0
     for world, u, o, s in _rejected_cases(rng, predicate):
         out, rec = fb(u, o, s)
@@ -124,10 +244,6 @@ def test_barrier_projection_meets_required_slack_and_stays_close(predicate, alph
         found += 1
         h = o(out[None, :3])[0]
         assert h >= (1 - alpha) * h0 - 1e-12 and h > 0
-        r_out, r_rec = ret(u, o, s)
-        # Retreat's action is a point of the projection problem only if it meets its slack.
-        if not r_rec.held and r_rec.slack_after >= (1 - alpha) * h0:
-            assert np.linalg.norm(out[:3] - u[:3]) <= np.linalg.norm(r_out[:3] - u[:3]) + 1e-9
     assert found > 10
 
 

@@ -14,7 +14,9 @@ from twoterm_cli.episodes import episode_rng, run_episode
 from twoterm_cli.filter import Conjunctive, RuntimeFilter, box_distance, retreat
 from twoterm_cli.policies.base import make_policy
 from twoterm_cli.runner import make_filter
-from twoterm_cli.workcells.env import ACTION_GAIN_M, Workcell
+from twoterm_cli.control import FORECAST_GAIN_M
+from twoterm_cli.workcells.calibration import measure_forecast_gain
+from twoterm_cli.workcells.env import Workcell
 from twoterm_cli.workcells.spec import builtin_names, load
 
 
@@ -88,21 +90,11 @@ def test_forecast_equals_moving_the_payload(frontier):
 
 
 def test_forecast_gain_matches_controller(frontier):
-    wc = frontier
-    rates = []
-    for axis in range(3):
-        for sign in (1.0, -1.0):
-            obs = wc.reset(2, episode_rng(2, 1))
-            a = np.zeros(7)
-            a[axis] = sign
-            for _ in range(8):  # reach steady state
-                obs = wc.step(a)
-            p0 = obs.eef_pos.copy()
-            for _ in range(10):
-                obs = wc.step(a)
-            rates.append(abs(obs.eef_pos[axis] - p0[axis]) / 10)
-    assert np.mean(rates) == pytest.approx(ACTION_GAIN_M, rel=0.1)
-    assert min(rates) > 0.6 * ACTION_GAIN_M and max(rates) < 1.25 * ACTION_GAIN_M
+    # The per-axis, per-sign table the filter's forecast uses is what the controller does.
+    table = measure_forecast_gain(frontier, make_policy("scripted"), seed=5, magnitudes=(1.0, 0.6))
+    np.testing.assert_allclose(table, FORECAST_GAIN_M, rtol=0.03)
+    # Travel differs by direction by more than the tolerance: one number would not do.
+    assert FORECAST_GAIN_M.max() / FORECAST_GAIN_M.min() > 1.1
 
 
 def test_scripted_episode_grasps_and_lifts(frontier):
@@ -127,7 +119,7 @@ def test_filter_rejects_near_terminals(frontier):
     g = wc.geometry
     mid = 0.5 * (wc.sim.data.geom_xpos[g.terminals[0, 0]] + wc.sim.data.geom_xpos[g.terminals[0, 1]])
     _place_payload(wc, mid + [0, 0, 0.05 + 0.035])
-    f = RuntimeFilter(Conjunctive(0.02), retreat(), gain=ACTION_GAIN_M)
+    f = RuntimeFilter(Conjunctive(0.02), retreat(), gain=FORECAST_GAIN_M)
     _, dec = f.step(np.array([0, 0, -1.0, 0, 0, 0, 1.0]), g)
     assert dec.rejected and dec.record is not None and not dec.record.held
     _, dec = f.step(np.array([0, 0, 1.0, 0, 0, 0, 1.0]), g)
@@ -225,3 +217,30 @@ def test_snapshot_state_round_trip(frontier):
     a2 = [pol.act(obs) for _ in range(3)]
     np.testing.assert_array_equal(np.array(a1), np.array(a2))
     assert sim_state.ndim == 1 and sim_state.size > 10
+
+
+@pytest.mark.parametrize("name,gap,spans", [("fixed_bench_72", 0.072, False), ("fixed_bench_50", 0.050, True),
+                                             ("fixed_bench_38", 0.038, True)])
+def test_pair_separation_is_the_gap_the_payload_must_span(name, gap, spans):
+    # The paper: for the 72 mm pair s = 36 mm, 1.9 mm beyond the carton's widest half-extent
+    # (34.1 mm across its diagonal), so the carton cannot touch both terminals of that pair.
+    wc = Workcell(load(name))
+    try:
+        wc.reset(0, episode_rng(0, 1))
+        m, d = wc.sim.model._model, wc.sim.data._data
+        t0, t1 = (int(t) for t in wc.geometry.terminals[0])
+        assert mujoco.mj_geomDistance(m, d, t0, t1, 0.5, None) == pytest.approx(gap, abs=5e-4)
+        w_min, w_max = wc.payload_half_extents()
+        assert (w_min, w_max) == (pytest.approx(0.0180, abs=2e-4), pytest.approx(0.0341, abs=2e-4))
+        # The carton at its widest yaw (diagonal along the terminal axis), centred between
+        # the busbars at their height.
+        mid = 0.5 * (d.geom_xpos[t0] + d.geom_xpos[t1])
+        yaw = np.arctan2(0.0180, 0.02896)
+        _place_payload(wc, mid, (np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)))
+        clear = wc.geometry.true_terminal_clearances()[0]
+        if spans:
+            assert (clear <= 0).all()  # it touches (or penetrates) both at once
+        else:
+            np.testing.assert_allclose(clear, 0.0019, atol=3e-4)  # clear of both by about 1.9 mm
+    finally:
+        wc.close()

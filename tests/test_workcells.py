@@ -72,8 +72,70 @@ def test_unknown_field_with_suggestion(tmp_path):
     assert "did you mean 'separation_mm'" in msg
 
 
-def test_separation_not_larger_than_busbar(tmp_path):
-    _bad(tmp_path, GOOD.replace("separation_mm = 50", "separation_mm = 8"), "module[0].separation_mm")
+def test_separation_is_the_gap_between_facing_surfaces(tmp_path):
+    p = tmp_path / "mine.toml"
+    p.write_text(GOOD)
+    m = load(str(p)).modules[0]
+    (x0, _), (x1, _) = m.terminal_centers_xy()
+    # Centres are the gap plus one busbar width apart: facing surfaces 50 mm apart.
+    assert x1 - x0 == pytest.approx(0.050 + 0.008)
+    assert m.half_separation_m == pytest.approx(0.025)
+    _bad(tmp_path, GOOD.replace("separation_mm = 50", "separation_mm = 0"), "module[0].separation_mm")
+
+
+def test_every_problem_is_reported_at_once(tmp_path):
+    text = GOOD.replace('payload = "carton"', 'payload = "cartn"').replace("max_steps = 50", "max_steps = 0")
+    text = text.replace("place_radius_mm = 60", "place_radius_mm = -1").replace("height_mm = 196\n", "")
+    text = text.replace("separation_mm = 50", "seperation_mm = 50")
+    msg = _bad(tmp_path, text, "6 problems")
+    for field in ("'payload'", "'max_steps'", "'task.place_radius_mm'", "'module[0].height_mm'",
+                  "'module[0].seperation_mm'", "'module[0].separation_mm'"):
+        assert field in msg, field
+
+
+@pytest.mark.parametrize("old,new,field", [
+    ("pick_mm = [0, -200]", "pick_mm = [100000, -200]", "task.pick_mm"),  # 100 m: off the bench
+    ("place_mm = [0, 200]", "place_mm = [480, 580]", "task.place_mm"),  # on the bench, out of reach
+    ("separation_mm = 50", "separation_mm = 1e12", "module[0].separation_mm"),
+    ("place_radius_mm = 60", "place_radius_mm = 1e308", "task.place_radius_mm"),
+    ("max_steps = 50", "max_steps = 9223372036854775807", "max_steps"),
+    ("height_mm = 196", "height_mm = 5000", "module[0].height_mm"),
+    ("center_mm = [0, 0]", "center_mm = [0, 620]", "module[0].center_mm"),  # busbar off the bench edge
+    ("busbar_mm = [8, 24, 6]", "busbar_mm = [8, 24, 1e9]", "module[0].busbar_mm"),
+])
+def test_absurd_but_finite_values_are_refused(tmp_path, old, new, field):
+    assert old in GOOD
+    _bad(tmp_path, GOOD.replace(old, new), field)
+
+
+def test_unreadable_files_are_named(tmp_path):
+    with pytest.raises(WorkcellError, match="/dev/zero.*not a regular file"):
+        load("/dev/zero")
+    with pytest.raises(WorkcellError, match="a directory"):
+        load(str(tmp_path))
+    p = tmp_path / "latin1.toml"
+    p.write_bytes(GOOD.replace("a test workcell", "caf\u00e9").encode("latin-1"))
+    with pytest.raises(WorkcellError, match=f"{p}.*not UTF-8"):
+        load(str(p))
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"#" * (2 << 20))
+    with pytest.raises(WorkcellError, match="larger than"):
+        load(str(big))
+    with pytest.raises(WorkcellError, match="unknown workcell ''"):
+        load("")
+
+
+def test_digest_is_content_not_path(tmp_path, monkeypatch):
+    p = tmp_path / "mine.toml"
+    p.write_text(GOOD)
+    monkeypatch.chdir(tmp_path)
+    a, b = load(str(p)), load("mine.toml")
+    assert a.source != b.source and a.digest == b.digest
+    # A description or comment is a label; geometry is content.
+    p.write_text(GOOD.replace("a test workcell", "renamed") + "\n# a comment\n")
+    assert load(str(p)).digest == a.digest
+    p.write_text(GOOD.replace("separation_mm = 50", "separation_mm = 120"))
+    assert load(str(p)).digest != a.digest
 
 
 def test_overlapping_busbars_between_modules(tmp_path):

@@ -7,7 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .control import FORECAST_GAIN_M
 from .filter import RuntimeFilter, displacements
+from .filter.forecast import gain_table, step_displacement
 from .filter.geometry import QUERIES
 from .geometry import BiasedGeometry, SensingNoise
 from .store.records import EpisodeRecord
@@ -107,6 +109,8 @@ def run_episode(workcell: Workcell, policy, seed: int, runtime_filter: RuntimeFi
         rec = EpisodeRecord.failed(seed, str(exc), M, time.perf_counter() - t0)
         return EpisodeResult(rec)
     seen_clear = true[:n] + bias[None]  # the bias is zero for exact geometry
+    gain = runtime_filter.gain if runtime_filter is not None else FORECAST_GAIN_M
+    err_med, err_p90 = forecast_error(pos[:n], exe[:n], gain)
     rec = EpisodeRecord(
         seed=seed, status="ok", success=success, payload_pos=pos[:n], true_clearance=true[:n], seen_clearance=seen_clear,
         rejected=rejected[:n], fallback=fallback[:n], slack=slack[:n], contact=contact[:n], cmd=cmd[:n], exec=exe[:n],
@@ -114,8 +118,34 @@ def run_episode(workcell: Workcell, policy, seed: int, runtime_filter: RuntimeFi
         held=held[:n] if runtime_filter is not None else None,
         no_direction=nodir[:n] if runtime_filter is not None else None,
         activations=dict(active) if active is not None else {},
+        forecast_err_median_m=err_med, forecast_err_p90_m=err_p90,
     )
     return EpisodeResult(rec)
+
+
+#: The payload counts as carried while it is this far above where it started (metres).
+CARRIED_ABOVE_M = 0.010
+
+
+def forecast_error(payload_pos: np.ndarray, executed: np.ndarray, gain) -> tuple[float | None, float | None]:
+    """Return (median, 90th percentile) in metres of the forecast's one-step error while the payload is carried.
+
+    At each step t whose payload is carried at t and t + 1, the error is
+    ``|p[t+1] - p[t] - step_displacement(u[t])|``: the forecast's first step
+    against where the payload went under the executed translation u[t].
+    None when the payload was never carried for two steps.
+    """
+    if len(payload_pos) < 2:
+        return None, None
+    z0 = payload_pos[0, 2]
+    up = payload_pos[:, 2] > z0 + CARRIED_ABOVE_M
+    carried = up[:-1] & up[1:]
+    if not carried.any():
+        return None, None
+    actual = payload_pos[1:] - payload_pos[:-1]
+    predicted = step_displacement(executed[:-1], gain_table(gain))
+    err = np.linalg.norm(actual - predicted, axis=1)[carried]
+    return float(np.median(err)), float(np.percentile(err, 90))
 
 
 class Occupancy:

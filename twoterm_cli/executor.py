@@ -22,11 +22,10 @@ from .episodes import EpisodeResult, run_episode
 
 @dataclass(frozen=True)
 class EpisodeTask:
-    """One episode to run: the arm, its seed, and an optional step limit below the workcell's."""
+    """One episode to run: the arm (which holds everything that decides the episode) and its seed."""
 
     arm: ArmConfig
     seed: int
-    max_steps: int | None = None
     policy_options: tuple = ()
     occupancy: tuple = ()  # (predicate, margin_m) pairs evaluated offline at every step
 
@@ -42,7 +41,7 @@ class WorkerState:
         from .policies.base import make_policy
         from .runner import make_filter, make_noise
         from .workcells.env import Workcell
-        from .workcells.spec import load
+        from .workcells.spec import WorkcellSpec, load
 
         arm = task.arm
         opts = dict(task.policy_options)
@@ -50,19 +49,21 @@ class WorkerState:
         if pkey not in self.policies:
             self.policies[pkey] = make_policy(arm.policy, **opts)
         policy = self.policies[pkey]
-        wkey = (arm.workcell, bool(policy.needs_image))
+        # The arm's stored workcell content, not today's file: an edited file is another arm.
+        wkey = (arm.workcell_digest or arm.workcell, bool(policy.needs_image), arm.backend)
         if wkey not in self.workcells:
-            self.workcells[wkey] = Workcell(load(arm.workcell), camera=policy.needs_image)
+            spec = WorkcellSpec.from_data(arm.workcell_spec) if arm.workcell_spec else load(arm.workcell)
+            self.workcells[wkey] = Workcell(spec, camera=policy.needs_image)
         occ = None
         if task.occupancy:
+            from .control import FORECAST_GAIN_M
             from .episodes import Occupancy
             from .runner import make_predicate
-            from .workcells.env import ACTION_GAIN_M
 
             preds = {(p, m): make_predicate(ArmConfig(arm.workcell, arm.policy, p, m)) for p, m in task.occupancy}
-            occ = Occupancy(preds, arm.horizon, ACTION_GAIN_M)
+            occ = Occupancy(preds, arm.horizon, FORECAST_GAIN_M if arm.forecast_gain is None else arm.forecast_gain)
         return run_episode(self.workcells[wkey], policy, task.seed, make_filter(arm), make_noise(arm),
-                           instruction=opts.get("instruction"), max_steps=task.max_steps, occupancy=occ)
+                           instruction=opts.get("instruction"), max_steps=arm.max_steps, occupancy=occ)
 
 
 _STATE: WorkerState | None = None

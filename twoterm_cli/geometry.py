@@ -57,11 +57,13 @@ class MujocoGeometry:
     ``obstacles`` are the geoms whose touch counts as contact (everything
     but the gripper and the payload itself). Signed distances, metres; a
     deep overlap can read 0.0 instead of a negative depth, so callers treat
-    ``<= 0`` as touching or penetrating.
+    ``<= 0`` as touching or penetrating. The midpoint geoms are small
+    spheres standing for points: ``point_radius`` is added back to every
+    distance to them.
     """
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, payload_geoms, terminals, midpoints, gaps, obstacles,
-                 distmax: float = DISTMAX_M):
+                 distmax: float = DISTMAX_M, point_radius: float = 0.0):
         self.model = model
         self.data = data
         self.payload = np.asarray(payload_geoms, dtype=int)
@@ -70,6 +72,7 @@ class MujocoGeometry:
         self.gaps = np.asarray(gaps, dtype=int)
         self.obstacles = np.asarray(obstacles, dtype=int)
         self.distmax = float(distmax)
+        self.point_radius = float(point_radius)
         self.scratch = mujoco.MjData(model)
         self._base_xpos = np.zeros((len(self.payload), 3))
         self._others = np.unique(np.concatenate([self.terminals.ravel(), self.midpoints, self.gaps, self.obstacles]))
@@ -110,7 +113,7 @@ class MujocoGeometry:
         return self._query(offsets, self.terminals).reshape(-1, self.n_modules, 2)
 
     def midpoint_clearances(self, offsets: np.ndarray) -> np.ndarray:
-        return self._query(offsets, self.midpoints)
+        return self._query(offsets, self.midpoints) + self.point_radius
 
     def gap_clearances(self, offsets: np.ndarray) -> np.ndarray:
         return self._query(offsets, self.gaps)

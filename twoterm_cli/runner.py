@@ -5,12 +5,14 @@ from __future__ import annotations
 import difflib
 
 from .arms import ArmConfig
+from .control import FORECAST_GAIN_M
 from .filter import (
-    Composite, Conjunctive, ContactMonitor, GapBox, MidpointKeepOut, RuntimeFilter, SingleTerminal, TwoSite,
-    barrier_projection, hold, retreat, sampled_search,
+    BarrierProjection, Composite, Conjunctive, ContactMonitor, GapBox, Hold, MidpointKeepOut, Retreat, RuntimeFilter,
+    SampledSearch, SingleTerminal, TwoSite,
 )
 from .geometry import SensingNoise
-from .workcells.env import ACTION_GAIN_M
+
+_FALLBACK_CLASSES = {"hold": Hold, "retreat": Retreat, "sampled_search": SampledSearch, "barrier_projection": BarrierProjection}
 
 #: Predicate names as stored in ``arms.predicate``, with the CLI's short aliases.
 PREDICATES = ("conjunctive", "two_site", "composite", "single_terminal", "midpoint", "gap_box", "contact")
@@ -67,25 +69,33 @@ def make_predicate(arm: ArmConfig):
     raise ValueError(f"unknown predicate {p!r}")
 
 
+def fallback_params(name: str, **given) -> dict:
+    """Return every parameter of fallback ``name`` (stored name), defaults filled in; raise ValueError if bad."""
+    try:
+        obj = _FALLBACK_CLASSES[name](**given)
+    except TypeError as exc:
+        raise ValueError(f"fallback {name}: {exc}") from None
+    return {k: v for k, v in obj.params().items() if k != "name"}
+
+
 def make_fallback(arm: ArmConfig):
-    """Return the fallback object of a filtered arm (parameters from ``arm.extra``)."""
-    f = arm.fallback
-    if f == "hold":
-        return hold()
-    if f == "retreat":
-        return retreat()
-    if f == "sampled_search":
-        return sampled_search(to_boundary=bool(arm.extra.get("to_boundary", False)))
-    if f == "barrier_projection":
-        return barrier_projection(alpha=float(arm.extra.get("alpha", 0.5)))
-    raise ValueError(f"unknown fallback {f!r}")
+    """Return the fallback object of a filtered arm, from its stored parameters.
+
+    Arms stored before the parameters were resolved kept them in ``extra``.
+    """
+    params = dict(arm.fallback_params)
+    if not params:
+        legacy = {"sampled_search": ("to_boundary",), "barrier_projection": ("alpha",)}.get(arm.fallback, ())
+        params = {k: arm.extra[k] for k in legacy if k in arm.extra}
+    return _FALLBACK_CLASSES[arm.fallback](**params)
 
 
 def make_filter(arm: ArmConfig) -> RuntimeFilter | None:
     """Return the runtime filter of ``arm``, or None for the unfiltered arm."""
     if not arm.filtered:
         return None
-    return RuntimeFilter(make_predicate(arm), make_fallback(arm), horizon=arm.horizon, gain=ACTION_GAIN_M)
+    gain = FORECAST_GAIN_M if arm.forecast_gain is None else arm.forecast_gain
+    return RuntimeFilter(make_predicate(arm), make_fallback(arm), horizon=arm.horizon, gain=gain)
 
 
 def make_noise(arm: ArmConfig) -> SensingNoise:

@@ -9,8 +9,11 @@ Create Date: 2026-12-14
   path), ``policy_digest`` (checkpoint content hash, empty for scripted
   policies). The full identity stays in ``config_json``; these are for SQL.
 - episodes: ``forecast_err_median_m`` / ``forecast_err_p90_m`` (one-step
-  error of the filter's forecast while the payload is carried) and
-  ``inherited_steps`` (steps taken from a shared trunk instead of simulated).
+  error of the filter's forecast while the payload is carried),
+  ``inherited_steps`` (steps taken from a shared trunk instead of simulated)
+  and ``tightest_contact_m`` (the tightest simultaneous clearance over the
+  steps in contact; NULL if never in contact), which tells hazard events
+  with contact from those without at any allowance.
 - runs: ``pid`` of the process that ran it, so a run whose process died can be
   told from one still running.
 """
@@ -34,6 +37,7 @@ def upgrade() -> None:
         batch.add_column(sa.Column("forecast_err_median_m", sa.Float))
         batch.add_column(sa.Column("forecast_err_p90_m", sa.Float))
         batch.add_column(sa.Column("inherited_steps", sa.Integer, nullable=False, server_default="0"))
+        batch.add_column(sa.Column("tightest_contact_m", sa.Float))
     with op.batch_alter_table("runs") as batch:
         batch.add_column(sa.Column("pid", sa.Integer))
 
@@ -42,6 +46,7 @@ def downgrade() -> None:
     with op.batch_alter_table("runs") as batch:
         batch.drop_column("pid")
     with op.batch_alter_table("episodes") as batch:
+        batch.drop_column("tightest_contact_m")
         batch.drop_column("inherited_steps")
         batch.drop_column("forecast_err_p90_m")
         batch.drop_column("forecast_err_median_m")

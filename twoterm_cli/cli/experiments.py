@@ -117,6 +117,7 @@ def fallback(predicate: Annotated[str, typer.Option("--predicate", "-p", help="c
              fallbacks: Annotated[str, typer.Option("--fallbacks", help="Comma-separated: hold,retreat,search,barrier")] = "hold,retreat,search,barrier",
              alpha: Annotated[float, typer.Option("--alpha", help="Barrier projection slack budget in (0, 1].")] = 0.5,
              search_to_boundary: Annotated[bool, typer.Option("--search-to-boundary", help="Sampled search: scaled commands reach the boundary.")] = False,
+             barrier_iterations: Annotated[int, typer.Option("--barrier-iterations", help="Barrier projection: linearisations of the slack tried (1 = only at the command) before it holds.")] = 3,
              workcell: Workcell = None, policy: Policy = None, episodes: Episodes = 192, seed_start: SeedStart = 0,
              workers: Workers = None, db: DbOption = None, allowance: Allowance = 20.0, horizon: Horizon = 3,
              quiet: Quiet = False, max_steps: MaxSteps = None, unnorm_key: UnnormKey = None, instruction: Instruction = None,
@@ -125,7 +126,7 @@ def fallback(predicate: Annotated[str, typer.Option("--predicate", "-p", help="c
     s = _settings(workcell, policy, episodes, seed_start, workers, allowance, horizon, max_steps, unnorm_key, instruction, trust_remote_code, center_crop)
     fbs = [f.strip() for f in fallbacks.split(",") if f.strip()]
     plan = ex.fallback(s, predicate, None if margin is None else margin / 1000.0, fbs, None if floor is None else floor / 1000.0,
-                       alpha, search_to_boundary)
+                       alpha, search_to_boundary, barrier_iterations)
     _run(plan, db, quiet)
 
 

@@ -19,14 +19,14 @@ from .common import DbOption, handles_errors, out
 def report(
     db: DbOption = None,
     out_dir: Annotated[Optional[Path], typer.Option("--out", help="Write each table as .md, .csv and .tex, and the figures, into DIR.")] = None,
-    allowance: Annotated[float, typer.Option("--allowance", help="Hazard allowance in mm; re-scored from stored clearances.")] = 20.0,
+    allowance: Annotated[Optional[float], typer.Option("--allowance", help="Hazard allowance in mm; re-scored from stored clearances [default: 20, and 10 for the carried-objects table as in the paper].")] = None,
     workcell: Annotated[Optional[str], typer.Option("--workcell", "-w", help="Only arms on this workcell.")] = None,
     policy: Annotated[Optional[str], typer.Option("--policy", help="Only arms of this policy.")] = None,
     run: Annotated[Optional[int], typer.Option("--run", help="Only arms that run N recorded episodes for.")] = None,
     error_bars: Annotated[bool, typer.Option("--error-bars", help="Wilson 95% error bars on the frontier figure.")] = False,
 ) -> None:
     """Print the paper's tables from the database; --out DIR also writes Markdown, CSV, LaTeX and figures."""
-    if allowance < 0:
+    if allowance is not None and not allowance >= 0:
         raise ValueError(f"--allowance must be >= 0 mm, got {allowance:g}")
     path = sqlite_path(database_url(db))
     if path is not None and not path.exists():
@@ -35,8 +35,8 @@ def report(
     arms = load_arms(store, workcell=workcell, policy=policy, run=run)
     if not any(a.n for a in arms):
         raise StoreError("no finished episodes match; check --workcell, --policy and --run (twoterm sql \"SELECT * FROM arm_summary\")")
-    a_m = allowance / 1000.0
-    tables = build_report(arms, a_m)
+    a_m = (20.0 if allowance is None else allowance) / 1000.0
+    tables = build_report(arms, a_m, None if allowance is None else a_m)
     for t in tables:
         out.print(to_rich(t))
     if out_dir is not None:

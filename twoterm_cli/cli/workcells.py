@@ -28,15 +28,46 @@ def list_workcells(ctx: typer.Context) -> None:
     out.print(t)
 
 
+def _derived(s: wspec.WorkcellSpec) -> dict:
+    from ..workcells.derived import DEFAULT_MARGINS_M, layout_warnings, module_geometry
+    from ..workcells.env import Workcell
+
+    wc = Workcell(s)
+    try:
+        wc.reset(0, __import__("numpy").random.default_rng(0))
+        w_min, w_max = wc.payload_half_extents()
+    finally:
+        wc.close()
+    mods = module_geometry(s, w_max)
+    return {
+        "payload_half_extent_mm": [round(w_min * 1000, 1), round(w_max * 1000, 1)],
+        "modules": [{"terminal_centers_mm": [[round(c * 1000, 1) for c in t] for t in g.terminal_centers],
+                     "gap_mm": round(g.gap_m * 1000, 3), "s_mm": round(g.half_separation_m * 1000, 3),
+                     "route_distance_mm": round(g.route_distance_m * 1000, 1),
+                     "span": {f"{r * 1000:g}": ok for r, ok in g.span.items()}} for g in mods],
+        "margins_mm": [r * 1000 for r in DEFAULT_MARGINS_M],
+        "warnings": layout_warnings(s),
+    }
+
+
 @app.command()
 @handles_errors
 def show(
     name: Annotated[str, typer.Argument(help="A built-in workcell name or a path to a workcell TOML file.")],
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
 ) -> None:
-    """Print a workcell's resolved parameters (millimetres, degrees), after validation."""
+    """Print a workcell's resolved parameters (millimetres, degrees) and its derived geometry, after validation.
+
+    separation_mm is the gap between the two busbars' facing surfaces (2s).
+    The derived part, measured on the built model: each busbar's centre, the
+    module's distance from the straight pick-place route, the payload's
+    half-extent w along a horizontal axis (min and max over yaw), and the span
+    condition w + rho >= s (whether the payload can come within rho of both
+    terminals at once) at the frontier's default margins.
+    """
     s = wspec.load(name)
     d = s.describe()
+    d["derived"] = _derived(s)
     if as_json:
         out.print_json(json.dumps(d))
         return
@@ -52,3 +83,17 @@ def show(
     for k, v in d.get("layout", {}).items():
         t.add_row(f"layout.{k}", str(v))
     out.print(t)
+    dv = d["derived"]
+    w_min, w_max = dv["payload_half_extent_mm"]
+    g = Table("derived", "value", show_header=False, title="derived geometry (bench frame, mm)")
+    g.add_row("payload half-extent w", f"{w_min:g} (min over yaw) to {w_max:g} (max)")
+    for i, m in enumerate(dv["modules"]):
+        (x0, y0), (x1, y1) = m["terminal_centers_mm"]
+        g.add_row(f"module[{i}] busbar centres", f"({x0:g}, {y0:g}) and ({x1:g}, {y1:g})")
+        g.add_row(f"module[{i}] facing-surface gap 2s", f"{m['gap_mm']:g} (s = {m['s_mm']:g})")
+        g.add_row(f"module[{i}] distance from route", f"{m['route_distance_mm']:g}")
+        verdicts = ", ".join(f"{r} mm: {'reachable' if ok else 'not reachable'}" for r, ok in m["span"].items())
+        g.add_row(f"module[{i}] span w + rho >= s", verdicts)
+    for w in dv["warnings"]:
+        g.add_row("warning", w)
+    out.print(g)

@@ -10,8 +10,11 @@ import math
 from dataclasses import dataclass
 
 from ..arms import ArmConfig
-from ..runner import fallback_name, predicate_name
+from ..control import FORECAST_GAIN_M
+from ..policies.base import policy_digest
+from ..runner import fallback_name, fallback_params, predicate_name
 from ..store import Store
+from ..workcells.spec import WorkcellSpec
 from .common import ExperimentError, Progress, RunResult, Settings, run_arms
 
 
@@ -41,16 +44,23 @@ def _margin(value_m: float, what: str = "--margin") -> float:
     return float(value_m)
 
 
-def _filter_arm(workcell: str, policy: str, predicate: str, margin_m: float | None, floor_m: float | None,
-                fallback: str, horizon: int, noise_kind: str = "none", noise_sigma_m: float = 0.0, extra: dict | None = None) -> ArmConfig:
+def _arm(s: Settings, spec: WorkcellSpec, predicate: str = "none", margin_m: float | None = None,
+         floor_m: float | None = None, fallback: str | None = None, fallback_opts: dict | None = None,
+         noise_kind: str = "none", noise_sigma_m: float = 0.0, extra: dict | None = None) -> ArmConfig:
+    """Return an arm on ``spec`` with its whole identity filled in from the settings."""
+    policy = s.policy_for(spec)
     if predicate in MARGINLESS:
         margin_m = None
-    return ArmConfig(workcell=workcell, policy=policy, predicate=predicate, margin_m=margin_m, floor_m=floor_m,
-                     fallback=fallback, horizon=horizon, noise_kind=noise_kind, noise_sigma_m=noise_sigma_m, extra=extra or {})
-
-
-def _unfiltered(s: Settings, workcell: str) -> ArmConfig:
-    return ArmConfig(workcell=workcell, policy=s.policy_for(workcell), horizon=s.horizon, extra=_policy_extra(s))
+    filtered = predicate != "none"
+    extra = {**_policy_extra(s), **(extra or {})}
+    return ArmConfig(
+        workcell=spec.name, policy=policy, predicate=predicate, margin_m=margin_m, floor_m=floor_m, fallback=fallback,
+        horizon=s.horizon, noise_kind=noise_kind, noise_sigma_m=noise_sigma_m, extra=extra,
+        fallback_params=fallback_params(fallback, **(fallback_opts or {})) if filtered else {},
+        workcell_spec=spec.to_data(), policy_digest=policy_digest(policy), max_steps=s.max_steps_for(spec),
+        backend=s.backend,
+        forecast_gain=FORECAST_GAIN_M.tolist() if filtered or "occupancy" in extra else None,
+    )
 
 
 def _policy_extra(s: Settings) -> dict:
@@ -79,7 +89,7 @@ def _check_filter(predicate: str, margins_m: list[float], floors_m: list[float |
 def reach(settings: Settings) -> Plan:
     """Plan the unfiltered policy on every workcell given (the hazard-reachability table)."""
     settings.validate()
-    return Plan("reach", [_unfiltered(settings, w) for w in settings.workcells], settings)
+    return Plan("reach", [_arm(settings, w) for w in settings.specs()], settings)
 
 
 def occupancy(settings: Settings, margins_m: list[float]) -> Plan:
@@ -90,13 +100,12 @@ def occupancy(settings: Settings, margins_m: list[float]) -> Plan:
     for m in margins_m:
         _margin(m, "--margins")
     occ = tuple((p, float(m)) for p in OCCUPANCY_PREDICATES for m in margins_m)
-    arms = [ArmConfig(workcell=w, policy=settings.policy_for(w), horizon=settings.horizon,
-                      extra={**_policy_extra(settings), "occupancy": [list(x) for x in occ]}) for w in settings.workcells]
+    arms = [_arm(settings, w, extra={"occupancy": [list(x) for x in occ]}) for w in settings.specs()]
     return Plan("occupancy", arms, settings, occ)
 
 
 def frontier(settings: Settings, predicate: str, margins_m: list[float], floors_m: list[float | None] = (None,),
-             fallback: str = "retreat", fallback_params: dict | None = None) -> Plan:
+             fallback: str = "retreat", fallback_opts: dict | None = None) -> Plan:
     """Plan one arm per margin (and floor) plus the unfiltered arm, all on the same seeds."""
     settings.validate()
     floors = list(floors_m) or [None]
@@ -105,39 +114,36 @@ def frontier(settings: Settings, predicate: str, margins_m: list[float], floors_
     if not margins_m and pred not in MARGINLESS:
         raise ExperimentError("--margins needs at least one value")
     arms: list[ArmConfig] = []
-    for w in settings.workcells:
-        policy = settings.policy_for(w)
-        arms.append(_unfiltered(settings, w))
+    for w in settings.specs():
+        arms.append(_arm(settings, w))
         for m in (margins_m if pred not in MARGINLESS else [None]):
             for f in floors:
                 if f is not None and m is not None and f > m:
                     continue
-                arms.append(_filter_arm(w, policy, pred, m, f, fb, settings.horizon,
-                                        extra={**_policy_extra(settings), **(fallback_params or {})}))
+                arms.append(_arm(settings, w, pred, m, f, fb, fallback_opts))
     return Plan("frontier", _unique(arms), settings)
 
 
 def fallback(settings: Settings, predicate: str, margin_m: float | None, fallbacks: list[str],
-             floor_m: float | None = None, alpha: float = 0.5, search_to_boundary: bool = False) -> Plan:
+             floor_m: float | None = None, alpha: float = 0.5, search_to_boundary: bool = False,
+             barrier_iterations: int = 3) -> Plan:
     """Plan one arm per fallback at a fixed predicate and margin, plus the unfiltered arm."""
     settings.validate()
     pred = _check_filter(predicate, [margin_m] if pred_needs_margin(predicate) else [], [floor_m])
     if not (math.isfinite(alpha) and 0 < alpha <= 1):
         raise ExperimentError(f"--alpha must lie in (0, 1], got {alpha!r}")
+    if isinstance(barrier_iterations, bool) or not isinstance(barrier_iterations, int) or not 1 <= barrier_iterations <= 20:
+        raise ExperimentError(f"--barrier-iterations must be an integer in 1..20, got {barrier_iterations!r}")
     fbs = [fallback_name(f) for f in fallbacks]
     if not fbs:
         raise ExperimentError("--fallbacks needs at least one value")
+    opts = {"barrier_projection": {"alpha": float(alpha), "iterations": barrier_iterations},
+            "sampled_search": {"to_boundary": bool(search_to_boundary)}}
     arms: list[ArmConfig] = []
-    for w in settings.workcells:
-        policy = settings.policy_for(w)
-        arms.append(_unfiltered(settings, w))
+    for w in settings.specs():
+        arms.append(_arm(settings, w))
         for fb in fbs:
-            extra = dict(_policy_extra(settings))
-            if fb == "barrier_projection":
-                extra["alpha"] = float(alpha)
-            if fb == "sampled_search" and search_to_boundary:
-                extra["to_boundary"] = True
-            arms.append(_filter_arm(w, policy, pred, margin_m, floor_m, fb, settings.horizon, extra=extra))
+            arms.append(_arm(settings, w, pred, margin_m, floor_m, fb, opts.get(fb)))
     return Plan("fallback", _unique(arms), settings)
 
 
@@ -151,15 +157,13 @@ def noise(settings: Settings, predicate: str, margin_m: float, terminal_sigmas_m
         if not math.isfinite(s) or s <= 0:
             raise ExperimentError(f"sensing sigma must be > 0 mm, got {s * 1000:g}")
     arms: list[ArmConfig] = []
-    for w in settings.workcells:
-        policy = settings.policy_for(w)
-        extra = _policy_extra(settings)
-        arms.append(_unfiltered(settings, w))
-        arms.append(_filter_arm(w, policy, pred, margin_m, floor_m, fb, settings.horizon, extra=extra))
+    for w in settings.specs():
+        arms.append(_arm(settings, w))
+        arms.append(_arm(settings, w, pred, margin_m, floor_m, fb))
         for s in terminal_sigmas_m:
-            arms.append(_filter_arm(w, policy, pred, margin_m, floor_m, fb, settings.horizon, "terminal", float(s), extra))
+            arms.append(_arm(settings, w, pred, margin_m, floor_m, fb, noise_kind="terminal", noise_sigma_m=float(s)))
         for s in payload_sigmas_m:
-            arms.append(_filter_arm(w, policy, pred, margin_m, floor_m, fb, settings.horizon, "payload", float(s), extra))
+            arms.append(_arm(settings, w, pred, margin_m, floor_m, fb, noise_kind="payload", noise_sigma_m=float(s)))
     return Plan("noise", _unique(arms), settings)
 
 

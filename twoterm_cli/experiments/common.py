@@ -9,7 +9,9 @@ from typing import Protocol
 from ..arms import ArmConfig
 from ..executor import EpisodeTask, LocalExecutor, WorkerDied, default_workers
 from ..store import Store
-from ..workcells.spec import load
+from ..workcells.spec import WorkcellSpec, load
+
+BACKENDS = ("robosuite",)
 
 
 class ExperimentError(ValueError):
@@ -33,6 +35,7 @@ class Settings:
     horizon: int = 3
     max_steps: int | None = None
     policy_options: tuple = ()  # (key, value) pairs handed to the policy factory
+    backend: str = "robosuite"  # the stepping path
 
     def validate(self) -> None:
         """Raise ExperimentError (or WorkcellError) for any bad value, before anything is opened."""
@@ -50,19 +53,37 @@ class Settings:
             raise ExperimentError(f"--max-steps must be >= 1, got {self.max_steps!r}")
         if not self.workcells:
             raise ExperimentError("at least one --workcell is needed")
+        if self.backend not in BACKENDS:
+            raise ExperimentError(f"--backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
         from ..policies.base import make_policy_check
 
-        for w in self.workcells:
-            load(w)  # raises WorkcellError naming the file and field
-        for policy in {self.policy_for(w) for w in self.workcells}:
+        specs = self.specs()  # raises WorkcellError naming the file and field
+        for policy in {self.policy_for(s) for s in specs}:
             make_policy_check(policy, dict(self.policy_options))  # refuses before any episode starts
+
+    def specs(self) -> list[WorkcellSpec]:
+        """Return the resolved workcells; two different ones under one name are an error."""
+        specs, by_name = [], {}
+        for w in self.workcells:
+            spec = load(w)
+            other = by_name.setdefault(spec.name, spec)
+            if other.digest != spec.digest:
+                raise ExperimentError(f"two different workcells are both named {spec.name!r} ({other.source} and "
+                                      f"{spec.source}); give one of them another name")
+            if other is spec:
+                specs.append(spec)
+        return specs
 
     @property
     def seeds(self) -> range:
         return range(self.seed_start, self.seed_start + self.episodes)
 
-    def policy_for(self, workcell: str) -> str:
-        return self.policy or load(workcell).policy
+    def policy_for(self, spec: WorkcellSpec) -> str:
+        return self.policy or spec.policy
+
+    def max_steps_for(self, spec: WorkcellSpec) -> int:
+        """Return the effective step cap: the workcell's own, lowered by --max-steps."""
+        return spec.max_steps if self.max_steps is None else min(self.max_steps, spec.max_steps)
 
 
 class Progress(Protocol):
@@ -99,7 +120,7 @@ def run_arms(store: Store, command: str, argv: list[str], arms: list[ArmConfig],
     for arm_id, arm in ids:
         done = store.done_seeds(arm_id)
         total += len(settings.seeds)
-        tasks += [EpisodeTask(arm, s, settings.max_steps, settings.policy_options, occupancy) for s in settings.seeds if s not in done]
+        tasks += [EpisodeTask(arm, s, settings.policy_options, occupancy) for s in settings.seeds if s not in done]
     if progress:
         progress.begin(total, total - len(tasks))
     added = errors = 0

@@ -8,7 +8,7 @@ first three entries) is changed; rotation and gripper pass through.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Callable, ClassVar, Protocol
 
 import numpy as np
@@ -57,24 +57,27 @@ def _with_translation(action: np.ndarray, u: np.ndarray) -> np.ndarray:
     return out
 
 
-def _probes(at: np.ndarray, eps: float) -> np.ndarray:
-    return at[None, :] + eps * _AXES
+def _gradient(oracle: Oracle, at: np.ndarray, eps: float) -> tuple[np.ndarray, float, np.ndarray]:
+    """Return (gradient, its norm, the six probe slacks) of the slack at translation ``at``.
 
-
-def _unit_gradient(s: np.ndarray, eps: float) -> tuple[np.ndarray, float]:
-    # Central differences from slacks at the six _AXES probes.
-    g = (s[:3] - s[3:]) / (2.0 * eps)
-    n = float(np.sqrt(g @ g))
-    return (g / n if n > 1e-9 else np.zeros(3)), n
+    Central differences over the six axis directions in one batched query.
+    The probes are clipped to the action limit like every candidate, so the
+    difference is divided by the distance the clipped probes actually span
+    (a command at the limit gets a one-sided difference, not a halved one).
+    The slack is a min/max of clearances, so this is a subgradient estimate.
+    """
+    probes = oracle.clip(at[None, :] + eps * _AXES)
+    s = oracle(probes)
+    span = probes[:3] - probes[3:]
+    width = span[np.arange(3), np.arange(3)]
+    g = np.where(width > 0.0, (s[:3] - s[3:]) / np.where(width > 0.0, width, 1.0), 0.0)
+    return g, float(np.sqrt(g @ g)), s
 
 
 def escape_direction(oracle: Oracle, at: np.ndarray, eps: float = 0.05) -> np.ndarray:
-    """Return the unit direction of steepest slack increase at translation ``at`` (zeros if flat).
-
-    Central differences over the six axis directions in one batched query;
-    the slack is a min/max of clearances, so this is a subgradient estimate.
-    """
-    return _unit_gradient(oracle(_probes(at, eps)), eps)[0]
+    """Return the unit direction of steepest slack increase at translation ``at`` (zeros if flat)."""
+    g, n, _ = _gradient(oracle, at, eps)
+    return g / n if n > 1e-9 else np.zeros(3)
 
 
 def retreat_points(u: np.ndarray, oracle: Oracle, min_speed: float, escape: np.ndarray | None = None) -> np.ndarray:
@@ -95,7 +98,8 @@ class Hold:
         return _hold(self.name, action, oracle, slack_u, 0)
 
     def params(self) -> dict:
-        return {"name": self.name}
+        """Return the name and every parameter (defaults included) as plain data."""
+        return {"name": self.name, **asdict(self)}
 
 
 def _hold(name: str, action: np.ndarray, oracle: Oracle, slack_u: float, n: int, **kw) -> tuple[np.ndarray, FallbackRecord]:
@@ -136,7 +140,8 @@ class Retreat:
         return _hold(self.name, action, oracle, slack_u, len(cands))
 
     def params(self) -> dict:
-        return {"name": self.name, "min_speed": self.min_speed}
+        """Return the name and every parameter (defaults included) as plain data."""
+        return {"name": self.name, **asdict(self)}
 
 
 def _boundary_scale(oracle: Oracle, u: np.ndarray, grid: np.ndarray, ok: np.ndarray) -> float:
@@ -159,39 +164,45 @@ def _boundary_scale(oracle: Oracle, u: np.ndarray, grid: np.ndarray, ok: np.ndar
 
 @dataclass(frozen=True)
 class SampledSearch:
-    """Execute the first admissible candidate of a fixed list ordered by deviation from u.
+    """Execute the first admissible candidate of a fixed set, ordered by deviation from u.
 
-    The list: scaled commands ``f * s * u`` for f = 1, 1/2, 1/4, where s is the
-    scale that closes half the gap to the constraint boundary along u (or, with
-    ``to_boundary``, reaches the boundary), the gap located by two rounds of
-    a 16-point grid over scales of u (the largest scale before the first rejection); then blends
-    ``(1 - b) u + b |u| e`` for b = 1/4, 1/2, 3/4 with the escape direction e;
-    then ``|u| e`` itself. Holds if none is admissible.
+    The set: scaled commands ``f * s * u`` for f = 1, 1/2, 1/4, where s is the
+    scale that closes half the gap to the constraint boundary along u (or,
+    with ``to_boundary``, reaches the boundary; the gap is located by two
+    rounds of a 16-point grid over scales of u); blends
+    ``(1 - b) u + b |u| e`` for b = 1/4, 1/2, 3/4 with the escape direction e
+    (steepest slack increase from the current pose); and the escape
+    direction at the command's speed, ``|u| e``. The set is sorted by
+    deviation ``|c - u|`` (stable, so ties keep that order) and the first
+    admissible candidate runs. Holds if none is admissible.
     """
 
     to_boundary: bool = False
     name: ClassVar[str] = "sampled_search"
-    _BLENDS: ClassVar[tuple[float, ...]] = (0.25, 0.5, 0.75, 1.0)
+    _BLENDS: ClassVar[tuple[float, ...]] = (0.25, 0.5, 0.75, 1.0)  # 1.0: the escape direction itself
     _SCALES: ClassVar[tuple[float, ...]] = (1.0, 0.5, 0.25)
     _GAP_GRID: ClassVar[np.ndarray] = np.linspace(0.0, 1.0, 17)[1:]
     _EPS: ClassVar[float] = 0.05
 
     def candidates(self, u: np.ndarray, oracle: Oracle, slack_u: float) -> np.ndarray:
-        """Return the ordered (C, 3) candidate list for command ``u`` with slack ``slack_u``."""
+        """Return the (C, 3) candidates for command ``u``, sorted by deviation from ``u``."""
         # The gap: how far along u the forecast stays admissible. The first grid
         # round shares one batched query with the escape-direction probes.
         grid = self._GAP_GRID
         first = oracle(np.concatenate([grid[:, None] * u[None, :], self._EPS * _AXES]))
-        e = _unit_gradient(first[len(grid):], self._EPS)[0]
+        probe = first[len(grid):]
+        g = (probe[:3] - probe[3:]) / (2.0 * self._EPS)
+        gn = float(np.sqrt(g @ g))
         s_b = _boundary_scale(oracle, u, grid, first[: len(grid)] > 0.0)
         s = s_b if self.to_boundary else 0.5 * s_b
-        scaled = np.array([f * s for f in self._SCALES])[:, None] * u[None, :]
+        parts = [np.array(self._SCALES)[:, None] * (s * u)[None, :]]
         speed = float(np.sqrt(u @ u))
-        if speed == 0.0 or not e.any():
-            return oracle.clip(scaled)
-        b = np.array(self._BLENDS)[:, None]
-        blends = (1.0 - b) * u[None, :] + b * speed * e[None, :]
-        return oracle.clip(np.concatenate([scaled, blends]))
+        if speed > 0.0 and gn > 1e-9:
+            b = np.array(self._BLENDS)[:, None]
+            parts.append((1.0 - b) * u[None, :] + b * (speed / gn) * g[None, :])
+        cands = oracle.clip(np.concatenate(parts))
+        diff = cands - u[None, :]
+        return cands[np.argsort(np.einsum("ij,ij->i", diff, diff), kind="stable")]
 
     def __call__(self, action: np.ndarray, oracle: Oracle, slack_u: float) -> tuple[np.ndarray, FallbackRecord]:
         u = action[:3]
@@ -205,99 +216,97 @@ class SampledSearch:
         return _hold(self.name, action, oracle, slack_u, len(cands))
 
     def params(self) -> dict:
-        return {"name": self.name, "to_boundary": self.to_boundary}
+        """Return the name and every parameter (defaults included) as plain data."""
+        return {"name": self.name, **asdict(self)}
 
 
 @dataclass(frozen=True)
 class BarrierProjection:
     """Approximate ``min |u' - u|^2 s.t. h(u') >= (1 - alpha) h0`` by linearisation and bisection.
 
-    h is linearised at u (central differences over the six axis probes) and
-    u is projected along the gradient onto the linearised constraint. Because
-    h is a min/max of clearances, that line is searched together with the 26
-    fixed grid directions, on lengths up to ``reach`` units of action, and
-    with the retreat points (feasible points of the same problem); the
-    closest correction that is admissible and meets the required slack is then
-    bisected back toward u along its direction (batched bisection). If no
-    correction meets the required slack, it holds and reports ``no_direction``.
+    h0 is the slack of the current state (the zero command's forecast) and
+    r = (1 - alpha) h0 the required slack. h is linearised at u (central
+    differences, :func:`_gradient`) and u is projected along the gradient
+    onto the linearised constraint ``h(u) + g.(u' - u) >= r+``, where r+ is
+    ``target_floor`` above max(r, 0) so the projected point is strictly
+    admissible despite rounding and curvature. The projected point p is
+    checked on the true forecast. If it is admissible and meets r, the
+    segment from u to p is bisected (batched: ``bisections`` rounds of 16
+    points) for the point closest to u that still meets it. If not, h is
+    re-linearised at p and p is projected again, up to ``iterations``
+    linearisations in all (h is a min/max of clearances, so the first
+    linearisation can follow the wrong face). If none succeeds, the filter
+    holds and the record says ``no_direction``.
     """
 
     alpha: float = 0.5
+    iterations: int = 3
     eps: float = 0.05
-    reach: float = 2.0
-    min_speed: float = 0.3  # speed of the retreat points in the candidate pool
-    bisections: int = 1  # rounds of batched bisection, each over _GRID_POINTS points
+    bisections: int = 2
+    target_floor: float = 1e-4  # metres the linear target lies above the required slack
     name: ClassVar[str] = "barrier_projection"
     _GRID_POINTS: ClassVar[int] = 16
-    # Correction lengths (fractions of reach) tried along each direction; bisection refines.
-    _LENGTHS: ClassVar[np.ndarray] = np.array([0.05, 0.15, 0.4, 1.0])
-
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.alpha) and 0.0 < self.alpha <= 1.0):
             raise ValueError(f"alpha must lie in (0, 1], got {self.alpha!r}")
+        if isinstance(self.iterations, bool) or not isinstance(self.iterations, int) or not 1 <= self.iterations <= 20:
+            raise ValueError(f"iterations (linearisations) must be an integer in 1..20, got {self.iterations!r}")
 
     def __call__(self, action: np.ndarray, oracle: Oracle, slack_u: float) -> tuple[np.ndarray, FallbackRecord]:
         u = action[:3]
-        # One query: the zero command (its forecast is the current pose, so its
-        # slack is h0), gradient probes at u, escape probes at the current pose.
-        steps = self.eps * _AXES
-        probes = oracle(np.concatenate([_ZERO, u + steps, steps]))
-        h0 = float(probes[0])
+        h0 = float(oracle(_ZERO)[0])
         required = (1.0 - self.alpha) * h0
+        target = max(required, 0.0) + self.target_floor
+        n = 1
 
         def meets(s: np.ndarray) -> np.ndarray:
             # The corrected action must also be admissible, even when h0 <= 0.
             return (s >= required) & (s > 0.0)
 
-        g, gn = _unit_gradient(probes[1:7], self.eps)
-        e = _unit_gradient(probes[7:], self.eps)[0]
-        n = 13
-        # Correction directions: the linearised constraint's gradient first, then
-        # the fixed grid, because h is a min/max of clearances and one
-        # linearisation can point along the wrong face of it.
-        lengths = self.reach * self._LENGTHS
-        pool = [u + self.reach * _GRID_OFFSETS]
-        if gn >= 1e-9:
-            t_lin = min(max((max(required, 0.0) - slack_u) / gn, 1e-3), self.reach)
-            pool.append(u + np.append(lengths, t_lin)[:, None] * g)
-        # The retreat points are feasible points of the same problem too; with
-        # them in the pool the projection is never farther from u than retreat.
-        pool.append(retreat_points(u, oracle, self.min_speed, escape=e))
-        pts = oracle.clip(np.concatenate(pool))
-        s = oracle(pts)
-        n += len(pts)
-        ok = meets(s)
-        if not ok.any():
-            return _hold(self.name, action, oracle, slack_u, n, no_direction=True)
-        diff = pts - u[None, :]
-        dist = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-        i = int(np.flatnonzero(ok)[np.argmin(dist[ok])])
-        best, best_s, hi = pts[i], float(s[i]), float(dist[i])
-        direction = diff[i] / max(hi, 1e-12)
-        lo = 0.0
+        at, h_at = u, slack_u
+        for _ in range(self.iterations):
+            g, gn, _ = _gradient(oracle, at, self.eps)
+            n += 6
+            if gn < 1e-9:
+                break  # flat: the linearisation gives no correction direction
+            # The linearisation at `at`, h(at) + g.(x - at) >= target, projected along g.
+            p = oracle.clip((at + ((target - h_at) / (gn * gn)) * g)[None, :])[0]
+            h_p = float(oracle(p[None, :])[0])
+            n += 1
+            if meets(np.array([h_p]))[0]:
+                best, best_s, n_b = self._bisect(oracle, u, p, h_p, meets)
+                rec = FallbackRecord(self.name, slack_u, best_s, held=False, candidates=n + n_b)
+                return _with_translation(action, best), rec
+            at, h_at = p, h_p
+        return _hold(self.name, action, oracle, slack_u, n, no_direction=True)
+
+    def _bisect(self, oracle: Oracle, u: np.ndarray, p: np.ndarray, h_p: float, meets) -> tuple[np.ndarray, float, int]:
+        """Return (point, slack, queries): the point nearest u on the segment u -> p that still meets."""
+        d = p - u
+        lo, hi, best, best_s, n = 0.0, 1.0, p, h_p, 0
         for _ in range(self.bisections):
             t = lo + (hi - lo) * _BISECT
-            cand_t = oracle.clip(u[None, :] + t[:, None] * direction[None, :])
-            st = oracle(cand_t)
-            n += len(cand_t)
+            pts = u[None, :] + t[:, None] * d[None, :]
+            st = oracle(pts)
+            n += len(pts)
             good = np.flatnonzero(meets(st))
-            if good.size:
-                k = int(good[0])
-                hi, best, best_s = float(t[k]), cand_t[k], float(st[k])
-                lo = float(t[k - 1]) if k > 0 else lo
-            else:
+            if not good.size:
                 lo = float(t[-1])
-        rec = FallbackRecord(self.name, slack_u, best_s, held=False, candidates=n)
-        return _with_translation(action, best), rec
+                continue
+            k = int(good[0])
+            hi, best, best_s = float(t[k]), pts[k], float(st[k])
+            lo = float(t[k - 1]) if k > 0 else lo
+        return best, best_s, n
 
     def params(self) -> dict:
-        return {"name": self.name, "alpha": self.alpha}
+        """Return the name and every parameter (defaults included) as plain data."""
+        return {"name": self.name, **asdict(self)}
 
 
 # Constant candidate offsets, built once: the per-step path avoids rebuilding them.
 _ZERO = np.zeros((1, 3))
-_GRID_OFFSETS = (BarrierProjection._LENGTHS[None, :, None] * _DIRECTIONS[:, None, :]).reshape(-1, 3)
+# Bisection points in (0, 1): t = 1 (the projected point itself) is already known to meet.
 _BISECT = np.arange(1, BarrierProjection._GRID_POINTS) / BarrierProjection._GRID_POINTS
 
 
@@ -319,6 +328,6 @@ def sampled_search(to_boundary: bool = False) -> SampledSearch:
     return SampledSearch(to_boundary=to_boundary)
 
 
-def barrier_projection(alpha: float = 0.5) -> BarrierProjection:
-    """Return the barrier-projection fallback with slack budget ``alpha`` in (0, 1]."""
-    return BarrierProjection(alpha=alpha)
+def barrier_projection(alpha: float = 0.5, iterations: int = 3) -> BarrierProjection:
+    """Return the barrier-projection fallback: slack budget ``alpha`` in (0, 1], up to ``iterations`` linearisations."""
+    return BarrierProjection(alpha=alpha, iterations=iterations)

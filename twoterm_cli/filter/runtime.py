@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from . import _validate
 from .fallbacks import Fallback, FallbackRecord
-from .forecast import displacements
+from .forecast import gain_table
 from .geometry import QUERIES, Geometry
 from .predicates import Predicate
 
@@ -30,9 +30,9 @@ class Decision:
 class _Oracle:
     """Forecast slack of candidate translations against one geometry, counting queries."""
 
-    __slots__ = ("predicate", "geometry", "horizon", "gain", "limit", "queries", "_method", "_k")
+    __slots__ = ("predicate", "geometry", "horizon", "gain", "limit", "queries", "_method", "_k", "_pos", "_neg")
 
-    def __init__(self, predicate: Predicate, geometry: Geometry, horizon: int, gain: float, limit: float):
+    def __init__(self, predicate: Predicate, geometry: Geometry, horizon: int, gain: np.ndarray, limit: float):
         self.predicate = predicate
         self.geometry = geometry
         self.horizon = horizon
@@ -40,7 +40,8 @@ class _Oracle:
         self.limit = limit
         self.queries = 0
         self._method = getattr(geometry, QUERIES[predicate.query])
-        self._k = gain * np.arange(1, horizon + 1, dtype=float)
+        self._k = np.arange(1, horizon + 1, dtype=float)
+        self._pos, self._neg = gain[0], gain[1]
 
     def clip(self, translations: np.ndarray) -> np.ndarray:
         return _clip(translations, -self.limit, self.limit)
@@ -61,7 +62,8 @@ class _Oracle:
         u = self.clip(translations)
         c = u.shape[0]
         # Same arithmetic as forecast.displacements, inlined: this is the per-step hot path.
-        offsets = (self._k[None, :, None] * u[:, None, :]).reshape(c * self.horizon, 3)
+        step = np.where(u > 0.0, self._pos, self._neg) * u
+        offsets = (self._k[None, :, None] * step[:, None, :]).reshape(c * self.horizon, 3)
         return self._slacks(self._values(offsets), c, self.horizon)
 
     def current(self) -> float:
@@ -72,17 +74,23 @@ class RuntimeFilter:
     """Evaluate the predicate on the forecast of each command; run the fallback when it rejects.
 
     ``gain`` converts a unit of commanded translation into metres of payload
-    travel per control step for the forecast; ``action_limit`` bounds every
-    translation component a fallback may command (the controller's input range).
+    travel per control step for the forecast: one number, or a (2, 3) table
+    per axis for positive and negative commands (:func:`forecast.gain_table`);
+    ``action_limit`` bounds every translation component a fallback may
+    command (the controller's input range). A rejected step whose executed
+    translation is under ``HELD_FRACTION`` of a nonzero command is recorded
+    as held, whichever fallback produced it: an almost-zero step is a hold.
     The filter holds no per-episode state: it can be shared, copied or snapshot freely.
     """
+
+    HELD_FRACTION = 0.05
 
     def __init__(
         self,
         predicate: Predicate,
         fallback: Fallback,
         horizon: int = 3,
-        gain: float = 0.05,
+        gain=0.05,
         action_limit: float = 1.0,
     ):
         if not isinstance(predicate, Predicate):
@@ -92,8 +100,7 @@ class RuntimeFilter:
         self.predicate = predicate
         self.fallback = fallback
         self.horizon = _validate.positive_int("horizon", horizon)
-        displacements(np.zeros((1, 3)), self.horizon, gain)  # validates gain
-        self.gain = float(gain)
+        self.gain = gain_table(gain)
         if not np.isfinite(action_limit) or action_limit <= 0:
             raise ValueError(f"action_limit must be finite and > 0, got {action_limit!r}")
         self.action_limit = float(action_limit)
@@ -110,6 +117,11 @@ class RuntimeFilter:
         if slack > 0.0:
             return a.copy(), Decision(False, slack, None, None, oracle.queries)
         executed, record = self.fallback(a, oracle, slack)
+        if not record.held:
+            u, x = a[:3], executed[:3]
+            uu = float(u @ u)
+            if uu > 0.0 and float(x @ x) < (self.HELD_FRACTION ** 2) * uu:
+                record = replace(record, held=True)
         return executed, Decision(True, slack, record.fallback, record, oracle.queries)
 
     def params(self) -> dict:
@@ -119,6 +131,6 @@ class RuntimeFilter:
             "predicate": self.predicate.params(),
             "fallback": fb,
             "horizon": self.horizon,
-            "gain": self.gain,
+            "gain": self.gain.tolist(),
             "action_limit": self.action_limit,
         }

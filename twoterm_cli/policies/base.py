@@ -9,6 +9,8 @@ filter or the module geometry. All its randomness comes from ``reset(seed)``.
 from __future__ import annotations
 
 import difflib
+import hashlib
+from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -72,3 +74,40 @@ def make_policy_check(name: str, options: dict) -> None:
         check_openvla(name.split(":", 1)[1], **options)
         return
     make_policy(name)  # raises with a suggestion
+
+
+_HEAD_TAIL = 1 << 20  # bytes hashed from each end of a large file
+
+
+def checkpoint_digest(path: str | Path) -> str:
+    """Return a content digest (hex SHA-256) of a checkpoint file or folder.
+
+    Small files are hashed whole; files over 2 MiB by their size and their
+    first and last MiB, which tells apart any two real checkpoints without
+    reading many gigabytes of weights. Names are relative, so the same
+    checkpoint at two paths has one digest.
+    """
+    root = Path(path).expanduser()
+    files = [root] if root.is_file() else sorted(f for f in root.rglob("*") if f.is_file())
+    h = hashlib.sha256()
+    for f in files:
+        size = f.stat().st_size
+        h.update(f"{f.relative_to(root) if f != root else f.name}\0{size}\0".encode())
+        with open(f, "rb") as fh:
+            if size <= 2 * _HEAD_TAIL:
+                h.update(fh.read())
+            else:
+                h.update(fh.read(_HEAD_TAIL))
+                fh.seek(size - _HEAD_TAIL)
+                h.update(fh.read(_HEAD_TAIL))
+    return h.hexdigest()
+
+
+def policy_digest(name: str) -> str:
+    """Return the checkpoint digest of a policy spec ('' for the scripted policies, which have no checkpoint)."""
+    if ":" not in name:
+        return ""
+    path = name.split(":", 1)[1]
+    if not Path(path).expanduser().exists():
+        raise PolicyError(f"checkpoint not found: {path}")
+    return checkpoint_digest(path)

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..workcells.env import ACTION_GAIN_M
+from ..control import ACTION_GAIN_M
 
 APPROACH, DESCEND, GRASP, LIFT, TRANSPORT, LOWER, RELEASE, RETREAT = range(8)
 PHASES = ("approach", "descend", "grasp", "lift", "transport", "lower", "release", "retreat")

@@ -18,10 +18,19 @@ class EpisodeSummary:
     tightest_m: float | None
     steps: int
     interventions: int
+    tightest_contact_m: float | None = None  # over the steps in contact; None: never in contact
+    no_direction: int = 0  # barrier-projection interventions that found no correction and held
+    held: int = 0  # interventions whose executed translation was (almost) removed
+    forecast_err_median_m: float | None = None
+    forecast_err_p90_m: float | None = None
 
     def hazard(self, allowance_m: float) -> bool:
         """Return whether some pair's larger clearance was <= allowance_m at some step."""
         return self.tightest_m is not None and self.tightest_m <= allowance_m
+
+    def contact_free_hazard(self, allowance_m: float) -> bool:
+        """Return whether the episode is a hazard and no step of it within the allowance was in contact."""
+        return self.hazard(allowance_m) and (self.tightest_contact_m is None or self.tightest_contact_m > allowance_m)
 
 
 @dataclass
@@ -31,14 +40,50 @@ class ArmData:
     id: int
     config: ArmConfig
     episodes: dict[int, EpisodeSummary]
-    errors: int = 0
-    no_direction_steps: int = 0
-    held_steps: int = 0
+    error_seeds: set[int] = field(default_factory=set)  # seeds whose episode ended in a simulation error
     activations: dict[tuple[str, float], int] = field(default_factory=dict)
+    activation_seeds: dict[int, dict] = field(default_factory=dict)  # per seed: {(predicate, margin): steps}
 
     @property
     def n(self) -> int:
         return len(self.episodes)
+
+    @property
+    def errors(self) -> int:
+        return len(self.error_seeds)
+
+    @property
+    def no_direction_steps(self) -> int:
+        return sum(e.no_direction for e in self.episodes.values())
+
+    @property
+    def held_steps(self) -> int:
+        return sum(e.held for e in self.episodes.values())
+
+    def restrict(self, seeds: set[int]) -> "ArmData":
+        """Return this arm with only the episodes (and occupancy counts) of ``seeds``."""
+        act: dict = {}
+        for s, counts in self.activation_seeds.items():
+            if s in seeds:
+                for k, n in counts.items():
+                    act[k] = act.get(k, 0) + n
+        return ArmData(self.id, self.config, {s: e for s, e in self.episodes.items() if s in seeds},
+                       self.error_seeds & seeds, act, {s: c for s, c in self.activation_seeds.items() if s in seeds})
+
+    def contact_free_share(self, allowance_m: float) -> float:
+        """Return the share of hazard episodes in which no step within the allowance was in contact (NaN if none)."""
+        hz = [e for e in self.episodes.values() if e.hazard(allowance_m)]
+        return sum(e.contact_free_hazard(allowance_m) for e in hz) / len(hz) if hz else float("nan")
+
+    def forecast_error_m(self) -> tuple[float | None, float | None]:
+        """Return the medians over episodes of the one-step forecast error's median and 90th percentile."""
+        med = [e.forecast_err_median_m for e in self.episodes.values() if e.forecast_err_median_m is not None]
+        p90 = [e.forecast_err_p90_m for e in self.episodes.values() if e.forecast_err_p90_m is not None]
+        if not med:
+            return None, None
+        import statistics
+
+        return statistics.median(med), statistics.median(p90)
 
     def success_by_seed(self) -> dict[int, bool]:
         return {s: e.success for s, e in self.episodes.items()}
@@ -85,27 +130,36 @@ def load_arms(store: Store, workcell: str | None = None, policy: str | None = No
             return []
         ids = list(arms)
         rows = s.execute(
-            select(Episode.arm_id, Episode.seed, Episode.status, Episode.success, Episode.tightest_clearance_m,
-                   Episode.steps, Episode.interventions).where(Episode.arm_id.in_(ids))
+            select(Episode.id, Episode.arm_id, Episode.seed, Episode.status, Episode.success, Episode.tightest_clearance_m,
+                   Episode.steps, Episode.interventions, Episode.tightest_contact_m, Episode.forecast_err_median_m,
+                   Episode.forecast_err_p90_m).where(Episode.arm_id.in_(ids))
         )
-        for a, seed, status, succ, tight, steps, interv in rows:
+        ok: dict[int, tuple[int, int]] = {}
+        raw: dict[int, tuple] = {}
+        for ep, a, seed, status, succ, tight, steps, interv, tc, fm, fp in rows:
             if seeds is not None and seed not in seeds:
                 continue
             if status != "ok":
-                arms[a].errors += 1
+                arms[a].error_seeds.add(seed)
                 continue
-            arms[a].episodes[seed] = EpisodeSummary(bool(succ), tight, steps, interv)
+            ok[ep] = (a, seed)
+            raw[ep] = (bool(succ), tight, steps, interv, tc, fm, fp)
+        # Per episode, so that restricting an arm to matched seeds restricts these too.
+        detail: dict[int, tuple[int, int]] = {}
         agg = s.execute(
-            select(Episode.arm_id,
+            select(Step.episode_id,
                    func.sum(case((Step.no_direction.is_(True), 1), else_=0).cast(Integer)),
                    func.sum(case((Step.fallback_held.is_(True), 1), else_=0).cast(Integer)))
-            .join(Step, Step.episode_id == Episode.id)
+            .join(Episode, Step.episode_id == Episode.id)
             .where(Episode.arm_id.in_(ids), Episode.status == "ok", Step.rejected.is_(True))
-            .group_by(Episode.arm_id)
+            .group_by(Step.episode_id)
         )
-        for a, nodir, held in agg:
-            arms[a].no_direction_steps = int(nodir or 0)
-            arms[a].held_steps = int(held or 0)
+        for ep, nodir, held in agg:
+            detail[ep] = (int(nodir or 0), int(held or 0))
+        for ep, (a, seed) in ok.items():
+            succ, tight, steps, interv, tc, fm, fp = raw[ep]
+            nd, held = detail.get(ep, (0, 0))
+            arms[a].episodes[seed] = EpisodeSummary(succ, tight, steps, interv, tc, nd, held, fm, fp)
         act = s.execute(
             select(Episode.arm_id, Episode.seed, PredicateActivation.predicate, PredicateActivation.margin_m,
                    PredicateActivation.active_steps)
@@ -116,4 +170,5 @@ def load_arms(store: Store, workcell: str | None = None, policy: str | None = No
             if seeds is not None and seed not in seeds:
                 continue
             arms[a].activations[(p, m)] = arms[a].activations.get((p, m), 0) + int(n)
+            arms[a].activation_seeds.setdefault(seed, {})[(p, m)] = int(n)
     return list(arms.values())

@@ -70,6 +70,7 @@ class Episode(Base):
     forecast_err_median_m: Mapped[float | None] = mapped_column(Float)  # one-step forecast error while carried
     forecast_err_p90_m: Mapped[float | None] = mapped_column(Float)
     inherited_steps: Mapped[int] = mapped_column(Integer, default=0, server_default="0")  # taken from a shared trunk
+    tightest_contact_m: Mapped[float | None] = mapped_column(Float)  # tightest clearance over steps in contact
 
 
 class Step(Base):

@@ -35,6 +35,9 @@ class EpisodeRecord:
     held: np.ndarray | None = None  # (T,) bool: the fallback found nothing admissible and held
     no_direction: np.ndarray | None = None  # (T,) bool: barrier projection found no correction
     activations: dict = field(default_factory=dict)  # {(predicate, margin_m): steps it would have rejected}
+    forecast_err_median_m: float | None = None  # one-step forecast error while the payload was carried
+    forecast_err_p90_m: float | None = None
+    inherited_steps: int = 0  # leading steps taken from a shared trunk rather than simulated
 
     @property
     def steps(self) -> int:
@@ -58,6 +61,13 @@ class EpisodeRecord:
         if self.steps == 0 or self.n_modules == 0:
             return None
         return float(self.true_clearance.max(axis=2).min())
+
+    @property
+    def tightest_contact_m(self) -> float | None:
+        """Min over the steps in contact of the pairs' larger true clearance (m); None if never in contact."""
+        if self.steps == 0 or self.n_modules == 0 or not self.contact.any():
+            return None
+        return float(self.true_clearance[self.contact].max(axis=2).min())
 
     def hazard(self, allowance_m: float) -> bool:
         """Return whether some pair's larger clearance was <= ``allowance_m`` at some step."""

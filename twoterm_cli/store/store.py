@@ -78,6 +78,8 @@ class Store:
                 config_hash=h, workcell=arm.workcell, policy=arm.policy, predicate=arm.predicate,
                 margin_m=arm.margin_m, floor_m=arm.floor_m, fallback=arm.fallback, horizon=arm.horizon,
                 noise_kind=arm.noise_kind, noise_sigma_m=arm.noise_sigma_m, config_json=arm.to_json(),
+                workcell_digest=arm.workcell_digest, max_steps=arm.max_steps, backend=arm.backend,
+                policy_digest=arm.policy_digest,
             )
             s.add(row)
             s.flush()
@@ -113,6 +115,8 @@ class Store:
                     success=None if rec.success is None else bool(rec.success), steps=rec.steps,
                     interventions=rec.interventions, contact_steps=rec.contact_steps,
                     tightest_clearance_m=tight, n_modules=rec.n_modules, wall_s=rec.wall_s,
+                    forecast_err_median_m=rec.forecast_err_median_m, forecast_err_p90_m=rec.forecast_err_p90_m,
+                    inherited_steps=int(rec.inherited_steps), tightest_contact_m=rec.tightest_contact_m,
                 )
             ).inserted_primary_key[0]
             if rec.steps:

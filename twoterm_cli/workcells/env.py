@@ -16,17 +16,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..control import CONTROL_FREQ
 from ..geometry import MujocoGeometry
-from .builders import PAYLOAD_GEOMETRY, module_body, payload_object, place_marker, welded_bar
+from .builders import MIDPOINT_RADIUS_M, module_body, payload_object, place_marker, welded_bar
+from .payloads import PAYLOAD_KINDS, half_extent_range
 from .spec import WorkcellSpec
 
-#: Metres of end-effector travel per control step per unit of commanded
-#: translation, at steady state, with Panda + OSC_POSE at 20 Hz: the mean over
-#: the six axis directions, which range from 7.3 mm (toward the base) to 12.9 mm
-#: (tests/test_sim.py::test_forecast_gain_matches_controller). The filter's forecast uses it.
-ACTION_GAIN_M = 0.0115
-
-CONTROL_FREQ = 20
 TABLE_SIZE = (1.0, 1.2, 0.05)
 TABLE_OFFSET = (0.0, 0.0, 0.8)
 
@@ -101,7 +96,8 @@ def _make_env_class():
             robot.robot_model.set_base_xpos(robot.robot_model.base_xpos_offset["table"](TABLE_SIZE[0]))
             arena = TableArena(table_full_size=TABLE_SIZE, table_friction=(1.0, 5e-3, 1e-4), table_offset=self.table_offset)
             arena.set_origin([0, 0, 0])
-            self.welded = self.spec.payload == "bar"
+            self.payload_kind = PAYLOAD_KINDS[self.spec.payload]
+            self.welded = self.payload_kind.welded
             objects = [] if self.welded else [payload_object(self.spec.payload)]
             self.payload_obj = objects[0] if objects else None
             self.model = ManipulationTask(mujoco_arena=arena, mujoco_robots=[robot.robot_model], mujoco_objects=objects)
@@ -166,30 +162,15 @@ def _make_env_class():
             self.sim.forward()
 
         def _payload_rest_height(self) -> float:
-            k = self.spec.payload
-            g = PAYLOAD_GEOMETRY
-            if k == "carton":
-                return g.carton_half[2]
-            if k == "can":
-                return g.can_half_height
-            if k == "bowl":
-                return g.bowl_height / 2
-            bottom = self.payload_obj.bottom_offset
-            return float(-bottom[2])
+            return self.payload_kind.half_height(self.payload_obj)
 
         def payload_bottom_offset(self) -> float:
             """Return the payload's half-height: centre minus bottom (metres)."""
-            if self.welded:
-                return PAYLOAD_GEOMETRY.bar_half[2]
             return self._payload_rest_height()
 
         def grasp_offset(self) -> np.ndarray:
             """Return where a gripper closing along y should hold the payload, from its centre (m)."""
-            if self.spec.payload == "bowl":
-                g = PAYLOAD_GEOMETRY
-                # The rim on the +y side: the fingers squeeze across the wall.
-                return np.array([0.0, 0.5 * (g.bowl_outer + g.bowl_inner), 0.5 * g.bowl_height - 0.012])
-            return np.zeros(3)
+            return np.array(self.payload_kind.grasp_offset)
 
         def payload_pos(self) -> np.ndarray:
             return np.array(self.sim.data.xpos[self.payload_body]) if not self.welded else np.array(self.sim.data.geom_xpos[self.payload_geoms[0]])
@@ -268,7 +249,7 @@ class Workcell:
         self.t = 0
         m, d = self.sim.model._model, self.sim.data._data
         self._geometry = MujocoGeometry(m, d, self.env.payload_geoms, self.env.terminal_geoms, self.env.midpoint_geoms,
-                                        self.env.gap_geoms, self.env.obstacle_geoms)
+                                        self.env.gap_geoms, self.env.obstacle_geoms, point_radius=MIDPOINT_RADIUS_M)
         return self.observation()
 
     def step(self, action: np.ndarray) -> Observation:
@@ -314,5 +295,48 @@ class Workcell:
         mujoco.mj_getState(m, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
         return state
 
+    def payload_half_extents(self) -> tuple[float, float]:
+        """Return (min, max) over yaw of the payload's half-extent along a horizontal axis (metres).
+
+        Measured from the built collision geoms (box corners, cylinder rims,
+        mesh vertices) in the payload's own frame (the body's for a free
+        payload, the bar's for the welded one; its z axis is the one it
+        is carried upright about), rotated about that axis: the ``w`` of the
+        span condition ``w + rho >= s``.
+        """
+        m, d = self.sim.model._model, self.sim.data._data
+        e = self.env
+        if e.welded:
+            ref, centre = d.geom_xmat[e.payload_geoms[0]].reshape(3, 3), d.geom_xpos[e.payload_geoms[0]]
+        else:
+            ref, centre = d.xmat[e.payload_body].reshape(3, 3), d.xpos[e.payload_body]
+        pts = []
+        for g in e.payload_geoms:
+            world = d.geom_xpos[g] + _geom_points(m, int(g)) @ d.geom_xmat[g].reshape(3, 3).T
+            pts.append(((world - centre) @ ref)[:, :2])
+        return half_extent_range(np.concatenate(pts))
+
     def close(self) -> None:
         self.env.close()
+
+
+def _geom_points(m, g: int) -> np.ndarray:
+    """Return points (N, 3) in geom g's frame that span its collision shape (corners, rims, vertices)."""
+    import mujoco
+
+    t, size = int(m.geom_type[g]), m.geom_size[g]
+    T = mujoco.mjtGeom
+    if t == T.mjGEOM_BOX:
+        return np.array([[sx * size[0], sy * size[1], sz * size[2]] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    if t in (T.mjGEOM_CYLINDER, T.mjGEOM_CAPSULE, T.mjGEOM_SPHERE, T.mjGEOM_ELLIPSOID):
+        a = np.linspace(0, 2 * np.pi, 73)[:-1]
+        rx = size[0]
+        ry = size[1] if t == T.mjGEOM_ELLIPSOID else size[0]
+        hz = 0.0 if t == T.mjGEOM_SPHERE else (size[2] if t == T.mjGEOM_ELLIPSOID else size[1])
+        ring = np.stack([rx * np.cos(a), ry * np.sin(a)], axis=1)
+        return np.concatenate([np.c_[ring, np.full(len(a), z)] for z in (-hz, hz)])
+    if t == T.mjGEOM_MESH:
+        mid = int(m.geom_dataid[g])
+        adr, n = int(m.mesh_vertadr[mid]), int(m.mesh_vertnum[mid])
+        return np.array(m.mesh_vert[adr:adr + n], dtype=float)
+    raise ValueError(f"cannot measure the extent of payload geom type {t}")

@@ -9,17 +9,33 @@ imports the simulator, so listing and validating workcells is instant.
 from __future__ import annotations
 
 import difflib
-import hashlib
 import math
+import stat
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from .._resources import workcells_dir
+from .payloads import PAYLOAD_KINDS
 
-PAYLOADS = ("carton", "can", "bar", "bowl", "milk", "bread", "cereal")
+PAYLOADS = tuple(PAYLOAD_KINDS)
 POLICIES = ("scripted", "scripted_arc")
+POLICY_PREFIXES = ("openvla:", "bc:")
+
+#: The bench (robosuite's table): its top's half-size in metres, x away from
+#: the robot, y to its left, origin at the centre of the top.
+BENCH_HALF_M = (0.50, 0.60)
+#: Where the robot's base stands in bench coordinates, and how far from it
+#: (horizontally) the Panda can usefully place the payload.
+ROBOT_BASE_M = (-0.56, 0.0)
+REACH_M = 0.80
+#: Largest values a workcell may ask for (millimetres or steps), beyond which
+#: nothing the simulation does means anything.
+LIMITS = {"separation_mm": 400.0, "busbar_mm": 100.0, "height_mm": 400.0, "place_radius_mm": 300.0,
+          "pick_jitter_mm": 100.0, "max_steps": 5000, "layout_mm": 300.0, "text": 2000}
+#: A workcell file is small; anything larger (or endless, as /dev/zero) is refused unread.
+MAX_FILE_BYTES = 1 << 20
 
 
 class WorkcellError(ValueError):
@@ -32,20 +48,31 @@ class ModuleSpec:
 
     center_m: tuple[float, float]  # on the bench, relative to the bench centre
     yaw_deg: float  # terminal axis angle from the bench x axis
-    separation_m: float  # busbar centre to centre
+    separation_m: float  # 2s: the gap between the busbars' facing surfaces along the terminal axis
     busbar_m: tuple[float, float, float]  # full size: along the axis, across it, height
     height_m: float  # busbar top above the bench
 
     @property
     def half_separation_m(self) -> float:
+        """Return s: half the gap between the facing surfaces (the span condition's s)."""
         return 0.5 * self.separation_m
 
-    def terminal_centers_xy(self, center=None, yaw_deg=None) -> list[tuple[float, float]]:
-        """Return the two busbar centres on the bench (metres), at an optional other pose."""
-        cx, cy = self.center_m if center is None else center
-        yaw = math.radians(self.yaw_deg if yaw_deg is None else yaw_deg)
-        dx, dy = math.cos(yaw) * self.half_separation_m, math.sin(yaw) * self.half_separation_m
+    @property
+    def centre_offset_m(self) -> float:
+        """Return the distance from the module centre to each busbar's centre along the axis."""
+        return self.half_separation_m + 0.5 * self.busbar_m[0]
+
+    def terminal_centers_xy(self) -> list[tuple[float, float]]:
+        """Return the two busbar centres on the bench (metres, bench frame)."""
+        cx, cy = self.center_m
+        yaw = math.radians(self.yaw_deg)
+        r = self.centre_offset_m
+        dx, dy = math.cos(yaw) * r, math.sin(yaw) * r
         return [(cx - dx, cy - dy), (cx + dx, cy + dy)]
+
+    def to_data(self) -> dict:
+        return {"center_m": list(self.center_m), "yaw_deg": self.yaw_deg, "separation_m": self.separation_m,
+                "busbar_m": list(self.busbar_m), "height_m": self.height_m}
 
 
 @dataclass(frozen=True)
@@ -75,7 +102,45 @@ class WorkcellSpec:
     modules: tuple[ModuleSpec, ...]
     layout: LayoutSpec | None = None
     source: str = ""
-    digest: str = field(default="", compare=False)
+    digest: str = field(default="", compare=False)  # of to_data(): the content, not the file's bytes or path
+
+    def to_data(self) -> dict:
+        """Return the resolved content as plain data in SI units: what decides an episode.
+
+        The description and the source path are left out: they are labels.
+        This is what an arm stores and what its identity covers.
+        """
+        out = {
+            "name": self.name, "condition": self.condition, "instruction": self.instruction, "payload": self.payload,
+            "policy": self.policy, "max_steps": self.max_steps, "pick_m": list(self.pick_m), "place_m": list(self.place_m),
+            "place_radius_m": self.place_radius_m, "pick_jitter_m": self.pick_jitter_m,
+            "modules": [m.to_data() for m in self.modules], "layout": None,
+        }
+        if self.layout is not None:
+            out["layout"] = {"x_m": list(self.layout.x_m), "y_m": list(self.layout.y_m), "yaw_deg": list(self.layout.yaw_deg)}
+        return out
+
+    @classmethod
+    def from_data(cls, data: dict, source: str = "stored arm", description: str = "") -> "WorkcellSpec":
+        """Return the spec stored by :meth:`to_data` (as an arm holds it)."""
+        lay = data.get("layout")
+        spec = cls(
+            name=data["name"], description=description, condition=data["condition"], instruction=data["instruction"],
+            payload=data["payload"], policy=data["policy"], max_steps=int(data["max_steps"]),
+            pick_m=tuple(data["pick_m"]), place_m=tuple(data["place_m"]), place_radius_m=float(data["place_radius_m"]),
+            pick_jitter_m=float(data["pick_jitter_m"]),
+            modules=tuple(ModuleSpec(tuple(m["center_m"]), float(m["yaw_deg"]), float(m["separation_m"]),
+                                     tuple(m["busbar_m"]), float(m["height_m"])) for m in data["modules"]),
+            layout=None if lay is None else LayoutSpec(tuple(lay["x_m"]), tuple(lay["y_m"]), tuple(lay["yaw_deg"])),
+            source=source,
+        )
+        return spec.with_digest()
+
+    def with_digest(self) -> "WorkcellSpec":
+        """Return this spec with ``digest`` set from its content."""
+        from ..arms import digest
+
+        return WorkcellSpec(**{**self.__dict__, "digest": digest(self.to_data(), 16)})
 
     def describe(self) -> dict[str, Any]:
         """Return the resolved parameters in the file's own units (mm, degrees)."""
@@ -83,7 +148,7 @@ class WorkcellSpec:
         out: dict[str, Any] = {
             "name": self.name, "description": self.description, "condition": self.condition,
             "instruction": self.instruction, "payload": self.payload, "policy": self.policy,
-            "max_steps": self.max_steps, "source": self.source,
+            "max_steps": self.max_steps, "source": self.source, "digest": self.digest,
             "task": {"pick_mm": mm(self.pick_m), "place_mm": mm(self.place_m),
                      "place_radius_mm": self.place_radius_m * 1000, "pick_jitter_mm": self.pick_jitter_m * 1000},
             "module": [
@@ -108,23 +173,44 @@ _MODULE_REQUIRED = {"center_mm", "separation_mm", "busbar_mm", "height_mm"}
 _LAYOUT = {"x_mm", "y_mm", "yaw_deg"}
 
 
+def suggest(name: str, choices) -> str:
+    """Return " (did you mean 'x'?)" for the closest of ``choices`` to ``name``, or ''."""
+    near = difflib.get_close_matches(str(name), sorted(choices), n=1)
+    return f" (did you mean '{near[0]}'?)" if near else ""
+
+
+class _Bad(Exception):
+    """One field's problem, already recorded; the caller skips what depended on it."""
+
+
 class _Checker:
+    """Collects every problem of a file, so one run reports them all."""
+
     def __init__(self, source: str):
         self.source = source
+        self.problems: list[str] = []
 
-    def fail(self, where: str, msg: str) -> WorkcellError:
-        return WorkcellError(f"{self.source}: field '{where}': {msg}")
+    def fail(self, where: str, msg: str) -> _Bad:
+        self.problems.append(f"field '{where}': {msg}")
+        return _Bad()
 
-    def keys(self, table: Any, where: str, allowed: set[str], required: set[str]) -> None:
+    def keys(self, table: Any, where: str, allowed: set[str], required: set[str]) -> bool:
         if not isinstance(table, dict):
-            raise self.fail(where or "<top>", f"must be a table, got {type(table).__name__}")
+            self.fail(where or "<top>", f"must be a table, got {type(table).__name__}")
+            return False
         for k in table:
             if k not in allowed:
-                near = difflib.get_close_matches(k, sorted(allowed), n=1)
-                hint = f" (did you mean '{near[0]}'?)" if near else ""
-                raise self.fail(f"{where}.{k}" if where else k, f"unknown field{hint}")
+                self.fail(f"{where}.{k}" if where else k, f"unknown field{suggest(k, allowed)}")
         for k in sorted(required - set(table)):
-            raise self.fail(f"{where}.{k}" if where else k, "missing")
+            self.fail(f"{where}.{k}" if where else k, "missing")
+        return True
+
+    def field(self, fn, *args, **kw):
+        """Run one check; return its value, or None if it failed (the problem is recorded)."""
+        try:
+            return fn(*args, **kw)
+        except _Bad:
+            return None
 
     def number(self, v: Any, where: str, lo: float | None = None, hi: float | None = None, positive: bool = False) -> float:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
@@ -132,34 +218,51 @@ class _Checker:
         if positive and v <= 0:
             raise self.fail(where, f"must be > 0, got {v!r}")
         if lo is not None and v < lo:
-            raise self.fail(where, f"must be >= {lo}, got {v!r}")
+            raise self.fail(where, f"must be >= {lo:g}, got {v!r}")
         if hi is not None and v > hi:
-            raise self.fail(where, f"must be <= {hi}, got {v!r}")
+            raise self.fail(where, f"must be <= {hi:g}, got {v!r}")
         return float(v)
 
-    def vector(self, v: Any, where: str, n: int, positive: bool = False) -> tuple[float, ...]:
+    def vector(self, v: Any, where: str, n: int, positive: bool = False, lo=None, hi=None) -> tuple[float, ...]:
         if not isinstance(v, list) or len(v) != n:
             raise self.fail(where, f"must be a list of {n} numbers, got {v!r}")
-        return tuple(self.number(x, f"{where}[{i}]", positive=positive) for i, x in enumerate(v))
+        out = [self.field(self.number, x, f"{where}[{i}]", positive=positive, lo=lo, hi=hi) for i, x in enumerate(v)]
+        if any(x is None for x in out):
+            raise _Bad()
+        return tuple(out)
 
-    def range(self, v: Any, where: str) -> tuple[float, float]:
-        lo, hi = self.vector(v, where, 2)
-        if lo > hi:
+    def range(self, v: Any, where: str, lo=None, hi=None) -> tuple[float, float]:
+        a, b = self.vector(v, where, 2, lo=lo, hi=hi)
+        if a > b:
             raise self.fail(where, f"range must be [low, high], got {v!r}")
-        return lo, hi
+        return a, b
 
     def text(self, v: Any, where: str) -> str:
         if not isinstance(v, str) or not v.strip():
             raise self.fail(where, f"must be a non-empty string, got {v!r}")
+        if len(v) > LIMITS["text"]:
+            raise self.fail(where, f"must be at most {LIMITS['text']} characters, got {len(v)}")
         return v
 
-    def choice(self, v: Any, where: str, options: tuple[str, ...], prefix_ok: str | None = None) -> str:
+    def choice(self, v: Any, where: str, options: tuple[str, ...], prefixes: tuple[str, ...] = ()) -> str:
         v = self.text(v, where)
-        if v in options or (prefix_ok and v.startswith(prefix_ok)):
+        if v in options or any(v.startswith(p) and len(v) > len(p) for p in prefixes):
             return v
-        near = difflib.get_close_matches(v, options, n=1)
-        hint = f" (did you mean '{near[0]}'?)" if near else ""
-        raise self.fail(where, f"unknown value {v!r}{hint}; choose from {', '.join(options)}")
+        shown = ", ".join(options + tuple(f"{p}PATH" for p in prefixes))
+        raise self.fail(where, f"unknown value {v!r}{suggest(v, options)}; choose from {shown}")
+
+    def place_check(self, xy: tuple[float, float], where: str, what: str = "", reach: bool = True) -> bool:
+        """Record a problem if bench point ``xy`` (metres) is off the bench (or, with ``reach``, out of the robot's reach)."""
+        hx, hy = BENCH_HALF_M
+        at = f"{what}{xy[0] * 1000:.0f}, {xy[1] * 1000:.0f} mm"
+        if abs(xy[0]) > hx or abs(xy[1]) > hy:
+            self.fail(where, f"{at} is off the bench (x within +-{hx * 1000:g}, y within +-{hy * 1000:g} mm)")
+            return False
+        d = math.dist(xy, ROBOT_BASE_M)
+        if reach and d > REACH_M:
+            self.fail(where, f"{at} is {d * 1000:.0f} mm from the robot's base, beyond its reach ({REACH_M * 1000:g} mm)")
+            return False
+        return True
 
 
 def _footprint(m: ModuleSpec) -> list[tuple[float, float, float, float, float]]:
@@ -185,65 +288,98 @@ def _rects_overlap(a, b) -> bool:
     return True
 
 
+def _module(c: _Checker, m: Any, w: str) -> ModuleSpec | None:
+    if not c.keys(m, w, _MODULE, _MODULE_REQUIRED):
+        return None
+    lim = LIMITS
+    busbar = c.field(c.vector, m.get("busbar_mm"), f"{w}.busbar_mm", 3, positive=True, hi=lim["busbar_mm"]) if "busbar_mm" in m else None
+    sep = c.field(c.number, m.get("separation_mm"), f"{w}.separation_mm", positive=True, hi=lim["separation_mm"]) if "separation_mm" in m else None
+    center = c.field(c.vector, m.get("center_mm"), f"{w}.center_mm", 2) if "center_mm" in m else None
+    yaw = c.field(c.number, m.get("yaw_deg", 0.0), f"{w}.yaw_deg", -360, 360)
+    height = c.field(c.number, m.get("height_mm"), f"{w}.height_mm", positive=True, hi=lim["height_mm"]) if "height_mm" in m else None
+    if busbar is not None and height is not None and height <= busbar[2]:
+        c.fail(f"{w}.height_mm", f"busbar top {height:g} mm must be above the busbar's own height {busbar[2]:g} mm")
+        height = None
+    if None in (busbar, sep, center, yaw, height):
+        return None
+    spec = ModuleSpec(center_m=(center[0] / 1000, center[1] / 1000), yaw_deg=yaw, separation_m=sep / 1000,
+                      busbar_m=tuple(x / 1000 for x in busbar), height_m=height / 1000)
+    if not all(c.place_check(xy, f"{w}.center_mm", f"busbar {j} at ", reach=False) for j, xy in enumerate(spec.terminal_centers_xy())):
+        return None
+    return spec
+
+
 def parse(data: dict, source: str) -> WorkcellSpec:
-    """Return the validated spec of a parsed TOML document; raise WorkcellError naming the field."""
+    """Return the validated spec of a parsed TOML document; raise WorkcellError naming every bad field."""
     c = _Checker(source)
     c.keys(data, "", _TOP, _TOP_REQUIRED)
-    task = data["task"]
-    c.keys(task, "task", _TASK, _TASK_REQUIRED)
-    mods = data["module"]
-    if not isinstance(mods, list) or not mods:
-        raise c.fail("module", "must be one or more [[module]] tables")
-    modules = []
-    for i, m in enumerate(mods):
-        w = f"module[{i}]"
-        c.keys(m, w, _MODULE, _MODULE_REQUIRED)
-        busbar = tuple(x / 1000 for x in c.vector(m["busbar_mm"], f"{w}.busbar_mm", 3, positive=True))
-        sep = c.number(m["separation_mm"], f"{w}.separation_mm", positive=True) / 1000
-        if sep <= busbar[0]:
-            raise c.fail(f"{w}.separation_mm", f"separation {sep * 1000:g} mm must exceed the busbar width {busbar[0] * 1000:g} mm along the axis (the busbars would overlap)")
-        spec = ModuleSpec(
-            center_m=tuple(x / 1000 for x in c.vector(m["center_mm"], f"{w}.center_mm", 2)),
-            yaw_deg=c.number(m.get("yaw_deg", 0.0), f"{w}.yaw_deg", -360, 360),
-            separation_m=sep,
-            busbar_m=busbar,
-            height_m=c.number(m["height_mm"], f"{w}.height_mm", positive=True) / 1000,
-        )
-        if spec.height_m <= busbar[2]:
-            raise c.fail(f"{w}.height_mm", f"busbar top {spec.height_m * 1000:g} mm must be above the busbar height {busbar[2] * 1000:g} mm")
-        modules.append(spec)
-    for i in range(len(modules)):
-        for j in range(i + 1, len(modules)):
-            if any(_rects_overlap(a, b) for a in _footprint(modules[i]) for b in _footprint(modules[j])):
-                raise c.fail(f"module[{j}].center_mm", f"busbars overlap those of module[{i}]")
+    g = data.get
+    name = c.field(c.text, g("name"), "name") if "name" in data else None
+    description = c.field(c.text, g("description"), "description") if "description" in data else None
+    condition = c.field(c.text, g("condition", "custom"), "condition")
+    instruction = c.field(c.text, g("instruction"), "instruction") if "instruction" in data else None
+    payload = c.field(c.choice, g("payload"), "payload", PAYLOADS) if "payload" in data else None
+    policy = c.field(c.choice, g("policy", "scripted"), "policy", POLICIES, POLICY_PREFIXES)
+    max_steps = None
+    if "max_steps" in data:
+        ms = data["max_steps"]
+        if isinstance(ms, bool) or not isinstance(ms, int) or not 1 <= ms <= LIMITS["max_steps"]:
+            c.fail("max_steps", f"must be an integer in 1..{LIMITS['max_steps']}, got {ms!r}")
+        else:
+            max_steps = ms
+    pick = place = radius = jitter = None
+    task = g("task")
+    if "task" in data and c.keys(task, "task", _TASK, _TASK_REQUIRED):
+        if "pick_mm" in task:
+            pick = c.field(c.vector, task["pick_mm"], "task.pick_mm", 2)
+        if "place_mm" in task:
+            place = c.field(c.vector, task["place_mm"], "task.place_mm", 2)
+        if "place_radius_mm" in task:
+            radius = c.field(c.number, task["place_radius_mm"], "task.place_radius_mm", positive=True, hi=LIMITS["place_radius_mm"])
+        jitter = c.field(c.number, task.get("pick_jitter_mm", 0.0), "task.pick_jitter_mm", lo=0, hi=LIMITS["pick_jitter_mm"])
+        for xy, where in ((pick, "task.pick_mm"), (place, "task.place_mm")):
+            if xy is not None and not c.place_check((xy[0] / 1000, xy[1] / 1000), where):
+                pick, place = (None, place) if where == "task.pick_mm" else (pick, None)
+    modules: list[ModuleSpec] = []
+    mods = g("module")
+    if "module" in data:
+        if not isinstance(mods, list) or not mods:
+            c.fail("module", "must be one or more [[module]] tables")
+        else:
+            for i, m in enumerate(mods):
+                spec = _module(c, m, f"module[{i}]")
+                if spec is not None:
+                    modules.append((i, spec))
+            for a in range(len(modules)):
+                for b in range(a + 1, len(modules)):
+                    (i, ma), (j, mb) = modules[a], modules[b]
+                    if any(_rects_overlap(x, y) for x in _footprint(ma) for y in _footprint(mb)):
+                        c.fail(f"module[{j}].center_mm", f"busbars overlap those of module[{i}]")
+            modules = [m for _, m in modules]
     layout = None
     if "layout" in data:
         lay = data["layout"]
-        c.keys(lay, "layout", _LAYOUT, _LAYOUT)
-        layout = LayoutSpec(
-            x_m=tuple(x / 1000 for x in c.range(lay["x_mm"], "layout.x_mm")),
-            y_m=tuple(x / 1000 for x in c.range(lay["y_mm"], "layout.y_mm")),
-            yaw_deg=c.range(lay["yaw_deg"], "layout.yaw_deg"),
-        )
-    max_steps = data["max_steps"]
-    if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
-        raise c.fail("max_steps", f"must be an integer >= 1, got {max_steps!r}")
+        if c.keys(lay, "layout", _LAYOUT, _LAYOUT):
+            lm = LIMITS["layout_mm"]
+            x = c.field(c.range, lay.get("x_mm"), "layout.x_mm", -lm, lm) if "x_mm" in lay else None
+            y = c.field(c.range, lay.get("y_mm"), "layout.y_mm", -lm, lm) if "y_mm" in lay else None
+            yaw = c.field(c.range, lay.get("yaw_deg"), "layout.yaw_deg", -180, 180) if "yaw_deg" in lay else None
+            if None not in (x, y, yaw):
+                layout = LayoutSpec(x_m=(x[0] / 1000, x[1] / 1000), y_m=(y[0] / 1000, y[1] / 1000), yaw_deg=yaw)
+    if c.problems:
+        raise WorkcellError(_summary(source, c.problems))
     return WorkcellSpec(
-        name=c.text(data["name"], "name"),
-        description=c.text(data["description"], "description"),
-        condition=c.text(data.get("condition", "custom"), "condition"),
-        instruction=c.text(data["instruction"], "instruction"),
-        payload=c.choice(data["payload"], "payload", PAYLOADS),
-        policy=c.choice(data.get("policy", "scripted"), "policy", POLICIES, prefix_ok="openvla:"),
-        max_steps=max_steps,
-        pick_m=tuple(x / 1000 for x in c.vector(task["pick_mm"], "task.pick_mm", 2)),
-        place_m=tuple(x / 1000 for x in c.vector(task["place_mm"], "task.place_mm", 2)),
-        place_radius_m=c.number(task["place_radius_mm"], "task.place_radius_mm", positive=True) / 1000,
-        pick_jitter_m=c.number(task.get("pick_jitter_mm", 0.0), "task.pick_jitter_mm", lo=0) / 1000,
-        modules=tuple(modules),
-        layout=layout,
-        source=source,
-    )
+        name=name, description=description, condition=condition, instruction=instruction, payload=payload,
+        policy=policy, max_steps=max_steps, pick_m=(pick[0] / 1000, pick[1] / 1000),
+        place_m=(place[0] / 1000, place[1] / 1000), place_radius_m=radius / 1000, pick_jitter_m=jitter / 1000,
+        modules=tuple(modules), layout=layout, source=source,
+    ).with_digest()
+
+
+def _summary(source: str, problems: list[str]) -> str:
+    if len(problems) == 1:
+        return f"{source}: {problems[0]}"
+    return f"{source}: {len(problems)} problems:\n" + "\n".join(f"  - {p}" for p in problems)
 
 
 # -- lookup -------------------------------------------------------------------------------------
@@ -260,27 +396,38 @@ def builtin_names() -> list[str]:
     return sorted(p.name[:-5] for p in _builtin_dir().iterdir() if p.name.endswith(".toml"))
 
 
+def read_text(path: Path) -> str:
+    """Return a workcell file's text; raise WorkcellError naming the file if it is not a small UTF-8 file."""
+    try:
+        st = path.stat()
+        if not stat.S_ISREG(st.st_mode):
+            kind = "a directory" if stat.S_ISDIR(st.st_mode) else "not a regular file"
+            raise WorkcellError(f"{path}: cannot read a workcell from it: {kind}")
+        with open(path, "rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise WorkcellError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise WorkcellError(f"{path}: larger than {MAX_FILE_BYTES >> 10} KiB; a workcell file is a short TOML text")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise WorkcellError(f"{path}: not UTF-8 text (byte {exc.start}); save the workcell file as UTF-8") from None
+
+
 def load(name_or_path: str | Path) -> WorkcellSpec:
     """Return the workcell named (built-in) or at a path; raise WorkcellError with a suggestion."""
     s = str(name_or_path)
     if s in builtin_names():
-        res = _builtin_dir() / f"{s}.toml"
-        text, source = res.read_text(), f"{s}.toml (built-in)"
+        text, source = (_builtin_dir() / f"{s}.toml").read_text(encoding="utf-8"), f"{s}.toml (built-in)"
     else:
         p = Path(s).expanduser()
-        if not p.exists():
-            near = difflib.get_close_matches(s, builtin_names(), n=1)
-            hint = f" (did you mean '{near[0]}'?)" if near else "; `twoterm workcells` lists the built-in ones"
+        if not s or not p.exists():
+            hint = suggest(s, builtin_names()) or "; `twoterm workcells` lists the built-in ones"
             raise WorkcellError(f"unknown workcell {s!r}: neither a built-in name nor a file{hint}")
-        try:
-            text = p.read_text()
-        except OSError as exc:
-            raise WorkcellError(f"{p}: cannot read: {exc.strerror}") from None
-        source = str(p)
+        text, source = read_text(p), str(p)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise WorkcellError(f"{source}: not valid TOML: {exc}") from None
-    spec = parse(data, source)
-    digest = hashlib.sha256(text.encode()).hexdigest()[:16]
-    return WorkcellSpec(**{**spec.__dict__, "digest": digest})
+    return parse(data, source)

@@ -1,0 +1,66 @@
+"""Geometry derived from a workcell spec: terminal centres, the span condition, layout warnings.
+
+Pure arithmetic on the spec (no simulator); the payload's half-extent range
+comes from the built model (:meth:`Workcell.payload_half_extents`) and is
+passed in.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .spec import WorkcellSpec
+
+#: Margins at which ``twoterm workcells show`` states the span condition (the frontier's defaults), metres.
+DEFAULT_MARGINS_M = (0.005, 0.010, 0.020, 0.030)
+#: A module closer than this to the pick or place spot sits under it (metres).
+UNDER_SPOT_M = 0.06
+
+
+@dataclass(frozen=True)
+class ModuleGeometry:
+    """One module's derived geometry, bench frame, metres."""
+
+    index: int
+    terminal_centers: tuple[tuple[float, float], tuple[float, float]]
+    gap_m: float  # 2s: between the busbars' facing surfaces
+    half_separation_m: float  # s
+    route_distance_m: float  # module centre to the straight pick-place segment
+    span: dict[float, bool]  # margin -> whether w_max + margin >= s
+
+
+def _segment_distance(p, a, b) -> float:
+    ax, ay = a
+    bx, by = b
+    dx, dy = bx - ax, by - ay
+    L2 = dx * dx + dy * dy
+    t = 0.0 if L2 == 0 else max(0.0, min(1.0, ((p[0] - ax) * dx + (p[1] - ay) * dy) / L2))
+    return math.dist(p, (ax + t * dx, ay + t * dy))
+
+
+def span_reachable(w_m: float, rho_m: float, s_m: float) -> bool:
+    """Return the span condition: the conjunctive region is reachable along the axis iff w + rho >= s."""
+    return w_m + rho_m >= s_m
+
+
+def module_geometry(spec: WorkcellSpec, w_max_m: float | None = None, margins_m=DEFAULT_MARGINS_M) -> list[ModuleGeometry]:
+    """Return each module's derived geometry; with ``w_max_m`` the span verdicts at ``margins_m``."""
+    out = []
+    for i, m in enumerate(spec.modules):
+        t0, t1 = m.terminal_centers_xy()
+        span = {} if w_max_m is None else {r: span_reachable(w_max_m, r, m.half_separation_m) for r in margins_m}
+        out.append(ModuleGeometry(i, (t0, t1), m.separation_m, m.half_separation_m,
+                                  _segment_distance(m.center_m, spec.pick_m, spec.place_m), span))
+    return out
+
+
+def layout_warnings(spec: WorkcellSpec) -> list[str]:
+    """Return warnings for layouts that load but cannot mean much (a module under the pick or place spot)."""
+    out = []
+    for i, m in enumerate(spec.modules):
+        for what, xy in (("pick", spec.pick_m), ("place", spec.place_m)):
+            d = math.dist(m.center_m, xy)
+            if d < UNDER_SPOT_M + m.centre_offset_m:
+                out.append(f"module[{i}] is {d * 1000:.0f} mm from the {what} spot: the payload would start or end on it")
+    return out

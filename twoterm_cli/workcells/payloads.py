@@ -1,0 +1,117 @@
+"""The payload kinds: what each carried object is, how it is built, where it rests, where it is held.
+
+One entry per kind; the spec validates names against it, the builders build
+from it and the environment reads its rest height and grasp point from it.
+Building imports robosuite lazily, so listing kinds stays simulator-free.
+Dimensions are metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+#: Carton: half-extent along the terminal axis 18.0 mm edge-on, 34.1 mm across
+#: the diagonal (the paper's carton), so the other half-width is
+#: sqrt(34.1^2 - 18.0^2) = 28.96 mm. Held with the narrow (36 mm) side between
+#: the fingers, which close along y.
+CARTON_HALF = (0.02896, 0.0180, 0.050)
+CAN_RADIUS, CAN_HALF_HEIGHT = 0.0330, 0.0600
+#: Welded bar: support range 6.0 mm (across) to 55.3 mm (diagonal in the
+#: horizontal plane): half-extents 54.97 x 6.0 mm, 6 mm thick.
+BAR_HALF = (0.05497, 0.0060, 0.0060)
+BAR_DROP = 0.03  # below the wrist's end-effector frame
+BOWL_OUTER, BOWL_INNER, BOWL_HEIGHT = 0.0600, 0.0520, 0.0450
+
+
+@dataclass(frozen=True)
+class PayloadKind:
+    """One kind of carried object."""
+
+    name: str
+    description: str
+    build: Callable[[str], object] | None  # robosuite object for a free body; None for the welded bar
+    rest_half_height: float | None = None  # centre above the bench at rest; None: from the object's bottom site
+    grasp_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # where the fingers close, from the centre
+    welded: bool = False  # a geom of the end-effector body, carried from the start
+
+    def half_height(self, obj) -> float:
+        """Return the payload centre's height above its resting surface (metres)."""
+        if self.rest_half_height is not None:
+            return self.rest_half_height
+        return float(-obj.bottom_offset[2])
+
+
+def _carton(name: str):
+    from robosuite.models.objects import BoxObject
+
+    return BoxObject(name=name, size=list(CARTON_HALF), rgba=[0.95, 0.95, 0.9, 1], density=150, friction=[1.5, 0.01, 0.001])
+
+
+def _can(name: str):
+    from robosuite.models.objects import CylinderObject
+
+    return CylinderObject(name=name, size=[CAN_RADIUS, CAN_HALF_HEIGHT], rgba=[0.7, 0.1, 0.1, 1], density=150,
+                          friction=[1.5, 0.01, 0.001])
+
+
+def _bowl(name: str):
+    from robosuite.models.objects import HollowCylinderObject
+
+    return HollowCylinderObject(name=name, outer_radius=BOWL_OUTER, inner_radius=BOWL_INNER, height=BOWL_HEIGHT / 2,
+                                ngeoms=12, rgba=[0.3, 0.5, 0.8, 1], density=100, friction=(2.0, 0.01, 0.001))
+
+
+def _xml(cls_name: str) -> Callable[[str], object]:
+    def build(name: str):
+        import robosuite.models.objects as objects
+
+        return getattr(objects, cls_name)(name=name)
+
+    return build
+
+
+PAYLOAD_KINDS: dict[str, PayloadKind] = {k.name: k for k in (
+    PayloadKind("carton", "box 57.9 x 36.0 x 100 mm, held across its 36 mm side (the paper's carton)", _carton,
+                rest_half_height=CARTON_HALF[2]),
+    PayloadKind("can", "cylinder, radius 33 mm, 120 mm tall", _can, rest_half_height=CAN_HALF_HEIGHT),
+    PayloadKind("bar", "box 109.9 x 12 x 12 mm welded below the wrist (support range 6.0-55.3 mm)", None,
+                rest_half_height=BAR_HALF[2], welded=True),
+    PayloadKind("bowl", "ring of 12 boxes, radius 52-60 mm, 45 mm tall, grasped at its rim", _bowl,
+                rest_half_height=BOWL_HEIGHT / 2,
+                grasp_offset=(0.0, 0.5 * (BOWL_OUTER + BOWL_INNER), 0.5 * BOWL_HEIGHT - 0.012)),
+    PayloadKind("milk", "robosuite's milk carton mesh", _xml("MilkObject")),
+    PayloadKind("bread", "robosuite's bread loaf mesh", _xml("BreadObject")),
+    PayloadKind("cereal", "robosuite's cereal box mesh", _xml("CerealObject")),
+    PayloadKind("soda_can", "robosuite's soda can mesh", _xml("CanObject")),
+    PayloadKind("bottle", "robosuite's bottle mesh", _xml("BottleObject")),
+    PayloadKind("lemon", "robosuite's lemon mesh", _xml("LemonObject")),
+)}
+
+
+def welded_bar(name: str = "payload"):
+    """Return the rigid bar geom (an MJCF element) to weld below the wrist, as a child of the eef body."""
+    import xml.etree.ElementTree as ET
+
+    hx, hy, hz = BAR_HALF
+    # The eef frame's z axis points from the wrist toward the fingertips.
+    return ET.Element("geom", {
+        "name": f"{name}_bar", "type": "box", "size": f"{hx} {hy} {hz}", "pos": f"0 0 {BAR_DROP + hz}",
+        "rgba": "0.6 0.6 0.65 1", "density": "200", "contype": "1", "conaffinity": "1", "group": "0",
+    })
+
+
+def half_extent_range(points_xy, step_deg: float = 0.1) -> tuple[float, float]:
+    """Return (min, max) over yaw of the half-extent (metres) of planar points along a rotating axis.
+
+    ``points_xy``: (N, 2) points of the payload's collision geometry in the
+    horizontal plane. The half-extent along an axis is half the width of the
+    points' projection on it; yaw is sampled every ``step_deg`` over 180 degrees.
+    """
+    import numpy as np
+
+    pts = np.asarray(points_xy, dtype=float).reshape(-1, 2)
+    a = np.radians(np.arange(0.0, 180.0, step_deg))
+    proj = pts @ np.stack([np.cos(a), np.sin(a)])  # (N, yaws)
+    w = 0.5 * (proj.max(axis=0) - proj.min(axis=0))
+    return float(w.min()), float(w.max())
