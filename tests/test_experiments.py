@@ -56,7 +56,7 @@ def test_frontier_end_to_end(tmp_path, short_workcell):
     code, out = _cli("frontier", "--predicate", "conj", "--margins", "10,20", "--episodes", 3, "--workers", 1,
                      "--workcell", short_workcell, "--db", db, "--quiet")
     assert code == 0, out
-    assert "Predicate-margin frontier on" in out and "short_bench.toml" in out and "Conjunctive" in out and "No filter" in out
+    assert "Predicate-margin frontier on short_bench" in out and "Conjunctive" in out and "No filter" in out
     assert "matched episodes: 3" in out
     c = sqlite3.connect(db)
     arms = c.execute("SELECT predicate, margin_m FROM arms ORDER BY id").fetchall()
