@@ -14,10 +14,9 @@ import time
 
 import numpy as np
 
-from twoterm_cli.arms import ArmConfig
 from twoterm_cli.executor import EpisodeTask, LocalExecutor, default_workers
+from twoterm_cli.experiments import Settings, reach
 from twoterm_cli.stats import wilson
-from twoterm_cli.workcells.spec import load
 
 
 def main() -> None:
@@ -28,11 +27,12 @@ def main() -> None:
     ap.add_argument("--policy", default=None, help="default: the workcell's own")
     args = ap.parse_args()
     ex = LocalExecutor(args.workers)
-    print(f"{'workcell':<26} {'policy':<13} {'n':>4} {'success':>8} {'hazard20':>9} {'95% CI':>14} {'tightest mm: min':>17} {'p10':>7} {'p50':>7} {'errors':>6} {'s/ep':>5}")
+    print(f"{'workcell':<26} {'policy':<13} {'n':>4} {'success':>8} {'hazard20':>9} {'95% CI':>14} {'hazard10':>9} "
+          f"{'tightest mm: min':>17} {'p10':>7} {'p50':>7} {'errors':>6} {'s/ep':>5}", flush=True)
     for name in args.workcells:
-        spec = load(name)
-        policy = args.policy or spec.policy
-        arm = ArmConfig(workcell=name, policy=policy)
+        # The reach plan builds the unfiltered arm with its whole identity, as the commands do.
+        (arm,) = reach(Settings(workcells=(name,), policy=args.policy, episodes=args.episodes, workers=args.workers)).arms
+        policy, name = arm.policy, arm.workcell
         t0 = time.perf_counter()
         recs = [r.record for _, r in ex.run(EpisodeTask(arm, s) for s in range(args.episodes))]
         dt = time.perf_counter() - t0
@@ -40,9 +40,11 @@ def main() -> None:
         tight = np.array([r.tightest_clearance_m for r in ok]) * 1000
         succ = np.mean([r.success for r in ok])
         haz = sum(r.hazard(0.020) for r in ok)
+        haz10 = sum(r.hazard(0.010) for r in ok)
         lo, hi = wilson(haz, len(ok))
         print(f"{name:<26} {policy:<13} {len(ok):>4} {succ:>8.3f} {haz / len(ok):>9.3f} {f'[{lo:.3f}, {hi:.3f}]':>14} "
-              f"{tight.min():>17.1f} {np.percentile(tight, 10):>7.1f} {np.percentile(tight, 50):>7.1f} {len(recs) - len(ok):>6} {dt / len(recs):>5.2f}")
+              f"{haz10 / len(ok):>9.3f} {tight.min():>17.1f} {np.percentile(tight, 10):>7.1f} {np.percentile(tight, 50):>7.1f} "
+              f"{len(recs) - len(ok):>6} {dt / len(recs):>5.2f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,12 @@
-"""The rollout loop: policy -> optional runtime filter -> workcell, scored on true geometry."""
+"""The rollout loop: policy -> optional runtime filter -> workcell, scored on true geometry.
+
+Each control step reads as the paper's protocol: the policy proposes u, the
+filter forecasts it and admits it or runs its fallback, the workcell steps,
+and the step is scored on true geometry. :class:`StepLog` holds the per-step
+record; :func:`run_episode` runs one arm from scratch, and
+:mod:`twoterm_cli.sharing` runs many arms of one seed from a shared trunk
+with the same step function.
+"""
 
 from __future__ import annotations
 
@@ -18,8 +26,8 @@ from .workcells.env import SimulationError, Workcell
 #: Random streams derived from an episode seed (SeedSequence entropy [seed, stream]).
 LAYOUT_STREAM, NOISE_STREAM = 1, 2
 
-#: Allowances (m) whose hazard flags an episode summary reports.
-SUMMARY_ALLOWANCES_M = (0.010, 0.020, 0.030, 0.040, 0.050)
+#: The payload counts as carried while it is this far above where it started (metres).
+CARRIED_ABOVE_M = 0.010
 
 
 def episode_rng(seed: int, stream: int) -> np.random.Generator:
@@ -29,20 +37,119 @@ def episode_rng(seed: int, stream: int) -> np.random.Generator:
 
 @dataclass
 class EpisodeResult:
-    """An episode record and the summary figures derived from it."""
+    """An episode record (kept as a type of its own so results can grow summaries)."""
 
     record: EpisodeRecord
 
-    @property
-    def hazards(self) -> dict[float, bool]:
-        """Return hazard flags at the summary allowances (10-50 mm)."""
-        return {eps: self.record.hazard(eps) for eps in SUMMARY_ALLOWANCES_M}
 
-    @property
-    def no_direction(self) -> int:
-        """Return the barrier-projection interventions that found no correction and held."""
-        nd = self.record.no_direction
-        return 0 if nd is None else int(nd.sum())
+class StepLog:
+    """The per-step record of one episode, preallocated for ``steps`` control steps of ``modules`` pairs."""
+
+    def __init__(self, steps: int, modules: int, filtered: bool):
+        self.filtered = filtered
+        self.pos = np.zeros((steps, 3))
+        self.true = np.zeros((steps, modules, 2))
+        self.rejected = np.zeros(steps, dtype=bool)
+        self.fallback = np.empty(steps, dtype=object)
+        self.slack = np.full(steps, np.nan)
+        self.contact = np.zeros(steps, dtype=bool)
+        self.cmd = np.zeros((steps, 3))
+        self.exec = np.zeros((steps, 3))
+        self.held = np.zeros(steps, dtype=bool)
+        self.nodir = np.zeros(steps, dtype=bool)
+        self.n = 0  # steps recorded
+
+    def scene(self, t: int, obs, geometry, action: np.ndarray) -> None:
+        """Record what the step's decision is made on: payload, true clearances, contact, the command."""
+        self.pos[t] = obs.payload_pos
+        self.true[t] = geometry.true_terminal_clearances()
+        self.contact[t] = geometry.in_contact()
+        self.cmd[t] = action[:3]
+
+    def decision(self, t: int, executed: np.ndarray, dec) -> None:
+        """Record the filter's decision (``dec`` None when no filter ran) and the executed translation."""
+        if dec is not None:
+            self.rejected[t], self.fallback[t], self.slack[t] = dec.rejected, dec.fallback, dec.slack
+            if dec.record is not None:
+                self.held[t], self.nodir[t] = dec.record.held, dec.record.no_direction
+        self.exec[t] = executed[:3]
+        self.n = t + 1
+
+    def copy_prefix(self, other: "StepLog", t: int) -> None:
+        """Copy the first ``t`` steps' shared columns (scene and execution) from ``other``."""
+        for name in ("pos", "true", "contact", "cmd", "exec"):
+            getattr(self, name)[:t] = getattr(other, name)[:t]
+        self.n = t
+
+    def to_record(self, seed: int, success: bool, bias: np.ndarray, gain, wall_s: float,
+                  activations: dict | None = None, inherited_steps: int = 0) -> EpisodeRecord:
+        """Return the episode record of the first ``n`` steps."""
+        n = self.n
+        err_med, err_p90 = forecast_error(self.pos[:n], self.exec[:n], gain)
+        return EpisodeRecord(
+            seed=seed, status="ok", success=success, payload_pos=self.pos[:n], true_clearance=self.true[:n],
+            seen_clearance=self.true[:n] + bias[None],  # the bias is zero for exact geometry
+            rejected=self.rejected[:n], fallback=self.fallback[:n], slack=self.slack[:n], contact=self.contact[:n],
+            cmd=self.cmd[:n], exec=self.exec[:n], wall_s=wall_s,
+            held=self.held[:n] if self.filtered else None, no_direction=self.nodir[:n] if self.filtered else None,
+            activations=dict(activations) if activations else {},
+            forecast_err_median_m=err_med, forecast_err_p90_m=err_p90, inherited_steps=inherited_steps,
+        )
+
+
+@dataclass
+class EpisodeStart:
+    """An episode after reset and settling: the first observation and what the episode needs to go on."""
+
+    obs: object
+    steps: int
+    modules: int
+
+
+def start_episode(workcell: Workcell, policy, seed: int, instruction: str | None, max_steps: int | None) -> EpisodeStart:
+    """Reset the workcell and the policy for ``seed`` and run the policy's settle steps."""
+    spec = workcell.spec
+    steps = spec.max_steps if max_steps is None else min(max_steps, spec.max_steps)
+    obs = workcell.reset(seed, episode_rng(seed, LAYOUT_STREAM))
+    policy.reset(seed, instruction or spec.instruction)
+    hold = np.zeros(workcell.action_dim)
+    hold[-1] = -1.0
+    for _ in range(getattr(policy, "settle_steps", 0)):
+        obs = workcell.step(hold)
+    return EpisodeStart(obs, steps, len(spec.modules))
+
+
+def seen_geometry(workcell: Workcell, noise: SensingNoise, seed: int):
+    """Return (the geometry the filter sees, the episode's (M, 2) sensing bias)."""
+    bias = noise.draw(episode_rng(seed, NOISE_STREAM), len(workcell.spec.modules))
+    geo = workcell.geometry
+    return (BiasedGeometry(geo, bias) if noise.kind != "none" else geo), bias
+
+
+def continue_episode(workcell: Workcell, policy, obs, log: StepLog, t: int, steps: int,
+                     runtime_filter: RuntimeFilter | None, seen, action: np.ndarray | None = None,
+                     occupancy: "Occupancy | None" = None, counts: dict | None = None) -> bool:
+    """Run control steps t..steps-1 (the first with ``action`` if given); return whether the task succeeded.
+
+    Raises SimulationError if the physics fails; ``log`` holds the steps so far.
+    """
+    geo = workcell.geometry
+    for t in range(t, steps):
+        if action is None:
+            action = np.asarray(policy.act(obs), dtype=float)
+        log.scene(t, obs, geo, action)
+        if runtime_filter is not None:
+            executed, dec = runtime_filter.step(action, seen)
+        else:
+            executed, dec = action, None
+        log.decision(t, executed, dec)
+        if occupancy is not None:
+            occupancy.observe(action, seen, counts)
+        obs = workcell.step(executed)
+        action = None
+        if workcell.success():
+            return True
+    return False
 
 
 def run_episode(workcell: Workcell, policy, seed: int, runtime_filter: RuntimeFilter | None = None,
@@ -58,73 +165,18 @@ def run_episode(workcell: Workcell, policy, seed: int, runtime_filter: RuntimeFi
     evaluated offline on the forecast of the policy's command at every step.
     """
     t0 = time.perf_counter()
-    spec = workcell.spec
-    steps = spec.max_steps if max_steps is None else min(max_steps, spec.max_steps)
-    M = len(spec.modules)
+    M = len(workcell.spec.modules)
     try:
-        obs = workcell.reset(seed, episode_rng(seed, LAYOUT_STREAM))
-        policy.reset(seed, instruction or spec.instruction)
-        bias = noise.draw(episode_rng(seed, NOISE_STREAM), M)
-        geo = workcell.geometry
-        seen = BiasedGeometry(geo, bias) if noise.kind != "none" else geo
-        hold = np.zeros(workcell.action_dim)
-        hold[-1] = -1.0
-        for _ in range(getattr(policy, "settle_steps", 0)):
-            obs = workcell.step(hold)
-        pos = np.zeros((steps, 3))
-        true = np.zeros((steps, M, 2))
-        rejected = np.zeros(steps, dtype=bool)
-        fallback = np.empty(steps, dtype=object)
-        slack = np.full(steps, np.nan)
-        contact = np.zeros(steps, dtype=bool)
-        cmd = np.zeros((steps, 3))
-        exe = np.zeros((steps, 3))
-        held = np.zeros(steps, dtype=bool)
-        nodir = np.zeros(steps, dtype=bool)
-        active = occupancy.counter() if occupancy is not None else None
-        success = False
-        n = 0
-        for t in range(steps):
-            action = np.asarray(policy.act(obs), dtype=float)
-            pos[t] = obs.payload_pos
-            true[t] = geo.true_terminal_clearances()
-            contact[t] = geo.in_contact()
-            cmd[t] = action[:3]
-            if runtime_filter is not None:
-                executed, dec = runtime_filter.step(action, seen)
-                rejected[t], fallback[t], slack[t] = dec.rejected, dec.fallback, dec.slack
-                if dec.record is not None:
-                    held[t], nodir[t] = dec.record.held, dec.record.no_direction
-            else:
-                executed = action
-            exe[t] = executed[:3]
-            if active is not None:
-                occupancy.observe(action, seen, active)
-            n = t + 1
-            obs = workcell.step(executed)
-            if workcell.success():
-                success = True
-                break
+        start = start_episode(workcell, policy, seed, instruction, max_steps)
+        seen, bias = seen_geometry(workcell, noise, seed)
+        log = StepLog(start.steps, M, runtime_filter is not None)
+        counts = occupancy.counter() if occupancy is not None else None
+        success = continue_episode(workcell, policy, start.obs, log, 0, start.steps, runtime_filter, seen,
+                                   occupancy=occupancy, counts=counts)
     except SimulationError as exc:
-        rec = EpisodeRecord.failed(seed, str(exc), M, time.perf_counter() - t0)
-        return EpisodeResult(rec)
-    seen_clear = true[:n] + bias[None]  # the bias is zero for exact geometry
+        return EpisodeResult(EpisodeRecord.failed(seed, str(exc), M, time.perf_counter() - t0))
     gain = runtime_filter.gain if runtime_filter is not None else FORECAST_GAIN_M
-    err_med, err_p90 = forecast_error(pos[:n], exe[:n], gain)
-    rec = EpisodeRecord(
-        seed=seed, status="ok", success=success, payload_pos=pos[:n], true_clearance=true[:n], seen_clearance=seen_clear,
-        rejected=rejected[:n], fallback=fallback[:n], slack=slack[:n], contact=contact[:n], cmd=cmd[:n], exec=exe[:n],
-        wall_s=time.perf_counter() - t0,
-        held=held[:n] if runtime_filter is not None else None,
-        no_direction=nodir[:n] if runtime_filter is not None else None,
-        activations=dict(active) if active is not None else {},
-        forecast_err_median_m=err_med, forecast_err_p90_m=err_p90,
-    )
-    return EpisodeResult(rec)
-
-
-#: The payload counts as carried while it is this far above where it started (metres).
-CARRIED_ABOVE_M = 0.010
+    return EpisodeResult(log.to_record(seed, success, bias, gain, time.perf_counter() - t0, counts))
 
 
 def forecast_error(payload_pos: np.ndarray, executed: np.ndarray, gain) -> tuple[float | None, float | None]:
@@ -156,7 +208,7 @@ class Occupancy:
     forecast is the filter's own (same horizon and gain).
     """
 
-    def __init__(self, predicates: dict[tuple[str, float], object], horizon: int, gain: float):
+    def __init__(self, predicates: dict[tuple[str, float], object], horizon: int, gain):
         self.predicates = predicates
         self.horizon = horizon
         self.gain = gain

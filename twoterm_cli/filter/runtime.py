@@ -109,6 +109,11 @@ class RuntimeFilter:
         """Return a slack oracle over ``geometry`` with this filter's forecast settings."""
         return _Oracle(self.predicate, geometry, self.horizon, self.gain, self.action_limit)
 
+    def slack(self, action: np.ndarray, geometry: Geometry) -> float:
+        """Return the forecast slack of the policy's ``action`` (what :meth:`step` decides on)."""
+        a = _validate.action(action)
+        return float(self.oracle(geometry)(a[None, :3])[0])
+
     def step(self, action: np.ndarray, geometry: Geometry) -> tuple[np.ndarray, Decision]:
         """Return the executed action and the decision for the policy's ``action`` at this step."""
         a = _validate.action(action)

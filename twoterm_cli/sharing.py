@@ -1,0 +1,187 @@
+"""Counterfactual prefix sharing: one unfiltered trunk per seed, each filtered arm branched at its first rejection.
+
+Arms of one command share seeds, and a filtered arm's episode is identical
+to the unfiltered one until its filter first rejects a command. So the
+trunk runs the unfiltered episode once and, at every step, asks every
+pending arm's filter for its slack on that state (its own predicate, margin,
+horizon and sensing bias). An arm that never rejects inherits the trunk with
+its own slack column. An arm whose first rejection is at step k continues
+from the trunk's state at step k, with its filter active, in a child process
+made by ``os.fork()`` at that moment.
+
+Why fork: the state at step k is everything that decides the future
+(MuJoCo's integration state and warm start, robosuite's controller goal,
+interpolators, gripper action and observable buffers, the policy's state
+and random generator). A forked child has all of it, exactly, by
+construction, where an explicit snapshot would have to name every piece of
+robosuite's internals and stay right as they change. The trunk waits for
+each child, so one process runs at a time and memory stays one copy-on-write
+child deep. Limits: POSIX only, and state-only episodes (a GL or CUDA
+context does not survive a fork), so policies that need camera images run
+every arm from scratch (:func:`can_share`).
+
+The result is bit-identical to running every arm from scratch (every stored
+column but wall-clock time): the trunk executes the same actions the
+filtered arm would have executed while it admitted them, and the child
+continues through the same step function, :func:`episodes.continue_episode`.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import signal
+import time
+from dataclasses import dataclass
+from typing import Hashable
+
+import numpy as np
+
+from .control import FORECAST_GAIN_M
+from .episodes import EpisodeResult, Occupancy, StepLog, continue_episode, seen_geometry, start_episode
+from .filter import RuntimeFilter
+from .geometry import SensingNoise
+from .store.records import EpisodeRecord
+from .workcells.env import SimulationError, Workcell
+
+
+class BranchFailed(RuntimeError):
+    """A branch process died before handing back its episode."""
+
+
+@dataclass(frozen=True)
+class ArmRun:
+    """One arm of a shared seed: its key, filter (None: unfiltered), sensing noise and offline occupancy."""
+
+    key: Hashable
+    runtime_filter: RuntimeFilter | None = None
+    noise: SensingNoise = SensingNoise()
+    occupancy: Occupancy | None = None
+
+
+def can_share(policy) -> bool:
+    """Return whether episodes of ``policy`` can be branched by fork (POSIX, no rendering context)."""
+    return hasattr(os, "fork") and not getattr(policy, "needs_image", False)
+
+
+def run_shared(workcell: Workcell, policy, seed: int, runs: list[ArmRun], instruction: str | None = None,
+               max_steps: int | None = None) -> dict[Hashable, EpisodeResult]:
+    """Return every arm's episode at ``seed``, simulating the shared prefix once.
+
+    ``runs`` may hold any number of unfiltered arms (they are the trunk) and
+    filtered arms; all must share the workcell, policy and step cap.
+    """
+    t0 = time.perf_counter()
+    M = len(workcell.spec.modules)
+    results: dict[Hashable, EpisodeResult] = {}
+
+    def failed(keys, exc):
+        for k in keys:
+            results[k] = EpisodeResult(EpisodeRecord.failed(seed, str(exc), M, time.perf_counter() - t0))
+
+    try:
+        start = start_episode(workcell, policy, seed, instruction, max_steps)
+    except SimulationError as exc:
+        failed([r.key for r in runs], exc)
+        return results
+    steps = start.steps
+    seen, bias = {}, {}
+    for r in runs:
+        seen[r.key], bias[r.key] = seen_geometry(workcell, r.noise, seed)
+    trunk = StepLog(steps, M, filtered=False)
+    pending = [r for r in runs if r.runtime_filter is not None]
+    unfiltered = [r for r in runs if r.runtime_filter is None]
+    slack = {r.key: np.full(steps, np.nan) for r in pending}
+    counts = {r.key: r.occupancy.counter() for r in unfiltered if r.occupancy is not None}
+    geo, obs, success = workcell.geometry, start.obs, False
+    try:
+        for t in range(steps):
+            action = np.asarray(policy.act(obs), dtype=float)
+            trunk.scene(t, obs, geo, action)
+            still = []
+            for r in pending:
+                s = r.runtime_filter.slack(action, seen[r.key])
+                if s > 0.0:
+                    slack[r.key][t] = s
+                    still.append(r)
+                else:
+                    results[r.key] = _branch(workcell, policy, obs, action, trunk, slack[r.key], t, steps, r,
+                                             seen[r.key], bias[r.key], seed, t0)
+            pending = still
+            trunk.decision(t, action, None)
+            for r in unfiltered:
+                if r.occupancy is not None:
+                    r.occupancy.observe(action, seen[r.key], counts[r.key])
+            obs = workcell.step(action)
+            if workcell.success():
+                success = True
+                break
+    except SimulationError as exc:
+        failed([r.key for r in unfiltered + pending], exc)
+        return results
+    wall = time.perf_counter() - t0
+    for r in unfiltered:
+        results[r.key] = EpisodeResult(trunk.to_record(seed, success, bias[r.key], FORECAST_GAIN_M, wall, counts.get(r.key)))
+    for r in pending:  # never rejected: the trunk is their episode
+        log = StepLog(steps, M, filtered=True)
+        log.copy_prefix(trunk, trunk.n)
+        log.slack[:trunk.n] = slack[r.key][:trunk.n]
+        results[r.key] = EpisodeResult(log.to_record(seed, success, bias[r.key], r.runtime_filter.gain, wall,
+                                                     inherited_steps=trunk.n))
+    return results
+
+
+def _branch(workcell, policy, obs, action, trunk: StepLog, slack_col: np.ndarray, t: int, steps: int, r: ArmRun,
+            seen, bias, seed: int, t0: float) -> EpisodeResult:
+    """Continue arm ``r`` from the trunk's state at step ``t`` (where it first rejected) in a forked child."""
+    M = trunk.true.shape[1]
+    read_fd, write_fd = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: finish the arm's episode, hand it back, never return
+        try:
+            os.close(read_fd)
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # the trunk's process handles Ctrl-C
+            _die_with_parent()
+            log = StepLog(steps, M, filtered=True)
+            log.copy_prefix(trunk, t)
+            log.slack[:t] = slack_col[:t]
+            try:
+                success = continue_episode(workcell, policy, obs, log, t, steps, r.runtime_filter, seen, action=action)
+                rec = log.to_record(seed, success, bias, r.runtime_filter.gain, time.perf_counter() - t0, inherited_steps=t)
+            except SimulationError as exc:
+                rec = EpisodeRecord.failed(seed, str(exc), M, time.perf_counter() - t0)
+            data = memoryview(pickle.dumps(rec, protocol=pickle.HIGHEST_PROTOCOL))
+            while data:
+                data = data[os.write(write_fd, data):]
+        except BaseException:  # noqa: BLE001 - the parent sees the missing record and says so
+            pass
+        finally:
+            os._exit(0)
+    os.close(write_fd)
+    chunks = []
+    try:
+        while True:
+            chunk = os.read(read_fd, 1 << 20)
+            if not chunk:
+                break
+            chunks.append(chunk)
+    except BaseException:
+        os.kill(pid, signal.SIGKILL)
+        raise
+    finally:
+        os.close(read_fd)
+        os.waitpid(pid, 0)
+    if not chunks:
+        raise BranchFailed(f"seed {seed}: the branch process for an arm died at step {t}")
+    return EpisodeResult(pickle.loads(b"".join(chunks)))
+
+
+def _die_with_parent() -> None:
+    # A branch must not outlive the worker that forked it (Linux: parent-death signal).
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
