@@ -162,7 +162,13 @@ def _make_env_class():
             self.sim.forward()
 
         def _payload_rest_height(self) -> float:
-            return self.payload_kind.half_height(self.payload_obj)
+            if self.payload_kind.rest_half_height is not None:
+                return self.payload_kind.rest_half_height
+            if getattr(self, "_measured_half_height", None) is None:
+                # robosuite's bottom sites do not match its meshes (the bread's says 45 mm
+                # below the centre, its mesh reaches 23 mm): measure the collision geometry.
+                self._measured_half_height = _lowest_point_below_body(self.sim.model._model, self.payload_body, self.payload_geoms)
+            return self._measured_half_height
 
         def payload_bottom_offset(self) -> float:
             """Return the payload's half-height: centre minus bottom (metres)."""
@@ -318,6 +324,19 @@ class Workcell:
 
     def close(self) -> None:
         self.env.close()
+
+
+def _lowest_point_below_body(m, body: int, geoms) -> float:
+    """Return how far the lowest point of ``geoms`` lies below their body's origin, along the body's z (metres)."""
+    import mujoco
+
+    lowest = 0.0
+    for g in geoms:
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, m.geom_quat[g])
+        z = m.geom_pos[g][2] + _geom_points(m, int(g)) @ R.reshape(3, 3)[2]
+        lowest = min(lowest, float(z.min()))
+    return -lowest
 
 
 def _geom_points(m, g: int) -> np.ndarray:

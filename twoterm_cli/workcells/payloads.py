@@ -31,15 +31,9 @@ class PayloadKind:
     name: str
     description: str
     build: Callable[[str], object] | None  # robosuite object for a free body; None for the welded bar
-    rest_half_height: float | None = None  # centre above the bench at rest; None: from the object's bottom site
+    rest_half_height: float | None = None  # centre above the bench at rest; None: measured on the built geometry
     grasp_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # where the fingers close, from the centre
     welded: bool = False  # a geom of the end-effector body, carried from the start
-
-    def half_height(self, obj) -> float:
-        """Return the payload centre's height above its resting surface (metres)."""
-        if self.rest_half_height is not None:
-            return self.rest_half_height
-        return float(-obj.bottom_offset[2])
 
 
 def _carton(name: str):
