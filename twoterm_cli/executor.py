@@ -8,9 +8,13 @@ multi-machine executor only has to offer the same ``run``.
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing as mp
 import os
 import signal
+import sys
+import threading
+import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
@@ -72,12 +76,45 @@ class WorkerDied(RuntimeError):
     """A worker process died (killed or crashed); episodes it was running are lost, finished ones are not."""
 
 
-def worker_init() -> None:
-    """Initialise a worker process: its own simulator cache; Ctrl-C is left to the parent."""
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _die_with_parent(parent: int) -> None:
+    # A worker whose parent was killed (SIGKILL, the OOM killer) would block
+    # on its task pipe forever. Linux kills it when the parent goes; note the
+    # "parent" is the thread that forked the worker, here the caller's thread,
+    # which lives as long as the pool. Elsewhere a watchdog thread polls.
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    # The parent may have died before prctl took effect.
+    if os.getppid() != parent:
+        os._exit(1)
+    if not armed:
+        threading.Thread(target=_watch_parent, args=(parent,), name="twoterm-parent-watch", daemon=True).start()
+
+
+def _watch_parent(parent: int, every_s: float = 1.0) -> None:
+    while True:
+        time.sleep(every_s)
+        if os.getppid() != parent:
+            os._exit(1)
+
+
+def worker_init(parent: int | None = None) -> None:
+    """Initialise a worker process: its own simulator cache; it exits if ``parent`` dies; signals are left to the parent."""
     global _STATE
+    if parent is not None:
+        _die_with_parent(parent)
     _STATE = WorkerState()
-    # The parent saves what finished and stops the workers.
+    # The parent saves what finished and stops the workers (Ctrl-C, or
+    # SIGTERM sent to the whole process group).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     # One simulator per process: keep BLAS from oversubscribing the cores.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -119,7 +156,7 @@ class LocalExecutor:
             return
         # fork: workers start fast and the parent holds no simulator to inherit.
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-        pool = ProcessPoolExecutor(min(self.workers, len(tasks)), mp_context=ctx, initializer=worker_init)
+        pool = ProcessPoolExecutor(min(self.workers, len(tasks)), mp_context=ctx, initializer=worker_init, initargs=(os.getpid(),))
         try:
             futures = {pool.submit(run_task_in_worker, t): t for t in tasks}
             for fut in as_completed(futures):
@@ -127,6 +164,7 @@ class LocalExecutor:
         except BrokenProcessPool:
             raise WorkerDied("a worker process died") from None
         finally:
+            # SIGKILL: workers ignore SIGTERM, and a worker mid-episode has nothing to save.
             for p in list((getattr(pool, "_processes", None) or {}).values()):
-                p.terminate()
+                p.kill()
             pool.shutdown(wait=True, cancel_futures=True)

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import typer
 from rich.table import Table
+from rich.text import Text
 
 from ..store import engine as store_engine
 from .common import DbOption, handles_errors, out
@@ -15,36 +18,44 @@ _TABLES = ("runs", "arms", "episodes", "steps", "step_clearances")
 
 @app.command()
 @handles_errors
-def upgrade(db: DbOption = None) -> None:
+def upgrade(
+    db: DbOption = None,
+    force: Annotated[bool, typer.Option("--force", help="Add twoterm's tables even to a database that holds other tables.")] = False,
+) -> None:
     """Migrate the database to this twoterm's schema revision (creating it if new)."""
-    engine = store_engine.open_engine(db, create=True, check=False)
+    url = store_engine.database_url(db)
+    found = store_engine.probe(url)
+    if found.revision is not None and found.revision not in store_engine.known_revisions() and found.twoterm:
+        raise store_engine.SchemaUnknown(f"database is at revision {found.revision}, unknown to this twoterm; refusing to touch it")
+    engine = store_engine.open_engine(db, create=True, check=False, force=force)
     before = store_engine.current_revision(engine)
-    known = store_engine.known_revisions()
-    if before is not None and before not in known:
-        raise store_engine.SchemaUnknown(f"database is at revision {before}, unknown to this twoterm; refusing to touch it")
     store_engine.upgrade(engine)
     after = store_engine.current_revision(engine)
-    out.print(f"{store_engine.database_url(db)}: {before or 'new'} -> {after}", highlight=False)
+    out.print(f"{store_engine.display_url(url)}: {before or 'new'} -> {after}", highlight=False, markup=False)
 
 
 @app.command()
 @handles_errors
 def info(db: DbOption = None) -> None:
-    """Print the database's location, schema revision and row counts per table."""
+    """Print the database's location, schema revision and row counts per table (it is opened read-only)."""
     url = store_engine.database_url(db)
-    engine = store_engine.open_engine(db, create=False, check=False)
-    rev = store_engine.current_revision(engine)
+    engine = store_engine.open_engine(db, create=False, check=False, readonly=True)
+    found = store_engine.probe(url)
     head = store_engine.head_revision()
-    t = Table(title=f"{url}", show_header=True)
+    if found.foreign:
+        state = "not a twoterm database"
+    elif found.revision == head:
+        state = "current"
+    elif found.revision in store_engine.known_revisions():
+        state = "needs `twoterm db upgrade`"
+    elif found.revision is None:
+        state = "empty" if found.empty else "no schema revision"
+    else:
+        state = "unknown"
+    t = Table(title=Text(store_engine.display_url(url)), show_header=True)
     t.add_column("table")
     t.add_column("rows", justify="right")
-    from sqlalchemy import inspect, text
-
-    names = set(inspect(engine).get_table_names())
-    with engine.connect() as conn:
-        for name in _TABLES:
-            n = conn.execute(text(f"SELECT COUNT(*) FROM {name}")).scalar() if name in names else None
-            t.add_row(name, "-" if n is None else str(n))
-    state = "current" if rev == head else ("needs `twoterm db upgrade`" if rev in store_engine.known_revisions() else "unknown")
-    out.print(f"revision: {rev or 'none'} (this twoterm: {head}; {state})", highlight=False)
+    for name, n in store_engine.row_counts(engine, _TABLES).items():
+        t.add_row(name, "-" if n is None else str(n))
+    out.print(f"revision: {found.revision or 'none'} (this twoterm: {head}; {state})", highlight=False, markup=False)
     out.print(t)

@@ -2,32 +2,65 @@
 
 from __future__ import annotations
 
+import math
+import signal
 import sys
-from typing import Annotated, Optional
+import threading
+from contextlib import contextmanager
+from typing import Annotated, Iterator, Optional
 
 import typer
 
 from .. import experiments as ex
+from ..errors import InputError
 from ..executor import default_workers
+from ..experiments.commands import pred_needs_margin
 from ..report import command_tables, load_arms
-from ..report.render import to_rich
 from ..store import open_store
-from .common import DbOption, err, handles_errors, out
+from .common import DbOption, error_line, handles_errors, out, rich_table
 from .progress import RichProgress
+
+DEFAULT_MARGINS = "5,10,20,30"
 
 
 def parse_mm_list(text: str, option: str) -> list[float]:
-    """Return metres for a comma-separated list of millimetres, or raise ValueError naming the option."""
+    """Return metres for a comma-separated list of millimetres, or raise InputError naming the option."""
     vals = []
     for part in text.split(","):
         part = part.strip()
         if not part:
             continue
         try:
-            vals.append(float(part) / 1000.0)
+            v = float(part)
         except ValueError:
-            raise ValueError(f"{option}: {part!r} is not a number of millimetres (expected e.g. 5,10,20)") from None
+            raise InputError(f"{option}: {part!r} is not a number of millimetres (expected e.g. 5,10,20)") from None
+        if not math.isfinite(v):
+            raise InputError(f"{option}: {part!r} is not a finite number of millimetres")
+        vals.append(v / 1000.0)
     return vals
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, delivered as the Ctrl-C the run already handles."""
+
+
+@contextmanager
+def _sigterm_as_interrupt() -> Iterator[dict]:
+    # SIGTERM (kill, a scheduler, a CI cancel) saves what finished, as Ctrl-C does.
+    seen = {"sigterm": False}
+    if threading.current_thread() is not threading.main_thread():
+        yield seen
+        return
+
+    def on_term(_signum, _frame):
+        seen["sigterm"] = True
+        raise _Terminated()
+
+    previous = signal.signal(signal.SIGTERM, on_term)
+    try:
+        yield seen
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 Workcell = Annotated[Optional[list[str]], typer.Option("--workcell", "-w", help="Workcell name or TOML path; repeat for several. [default: frontier_bench]")]
@@ -56,18 +89,22 @@ def _settings(workcell, policy, episodes, seed_start, workers, allowance, horizo
 
 def _run(plan: ex.Plan, db: str | None, quiet: bool) -> None:
     store = open_store(db)
-    try:
-        with RichProgress(quiet) as prog:
-            result = ex.run_plan(store, plan, sys.argv[1:], prog)
-    except ex.Interrupted as exc:
-        err.print(f"[yellow]interrupted:[/] {exc}", highlight=False, soft_wrap=True)
-        raise typer.Exit(130) from None
+    with _sigterm_as_interrupt() as seen:
+        try:
+            with RichProgress(quiet) as prog:
+                result = ex.run_plan(store, plan, sys.argv[1:], prog)
+        except ex.Interrupted as exc:
+            error_line(str(exc), "interrupted:", "yellow")
+            # 128 + the signal number, as a shell reports a process killed by it.
+            raise typer.Exit(128 + (signal.SIGTERM if seen["sigterm"] else signal.SIGINT)) from None
     arms = load_arms(store, arm_ids=[i for i, _ in result.arms], seeds=set(plan.settings.seeds))
     for t in command_tables(plan.command, arms, plan.settings.allowance_m):
-        out.print(to_rich(t))
+        out.print(rich_table(t))
     if result.errors:
-        err.print(f"[yellow]{result.errors} episode(s) ended with a simulation error; see episodes.error[/]", highlight=False)
-    out.print(f"results: {store.url} (run {result.run_id}; {result.added} episodes added)", highlight=False, soft_wrap=True)
+        error_line(f"{result.errors} episode(s) ended with a simulation error; see episodes.error", "note:", "yellow")
+    skipped = f"; {result.skipped} skipped, already stored by another command running at the same time" if result.skipped else ""
+    out.print(f"results: {store.display_url} (run {result.run_id}; {result.added} episodes added{skipped})",
+              highlight=False, soft_wrap=True, markup=False)
 
 
 @handles_errors
@@ -94,7 +131,7 @@ def occupancy(workcell: Workcell = None, policy: Policy = None, margins: Annotat
 
 @handles_errors
 def frontier(predicate: Annotated[str, typer.Option("--predicate", "-p", help="conj | two-site | composite | single | midpoint | gap-box | contact")] = "conj",
-             margins: Annotated[str, typer.Option("--margins", "-m", help="Margins in mm, comma-separated.")] = "5,10,20,30",
+             margins: Annotated[Optional[str], typer.Option("--margins", "-m", help=f"Margins in mm, comma-separated [default: {DEFAULT_MARGINS}; none for contact].")] = None,
              floor: Annotated[Optional[float], typer.Option("--floor", help="Composite floor in mm.")] = None,
              floors: Annotated[Optional[str], typer.Option("--floors", help="Sweep composite floors (mm, comma-separated).")] = None,
              fallback: Annotated[str, typer.Option("--fallback", help="hold | retreat | search | barrier")] = "retreat",
@@ -107,12 +144,14 @@ def frontier(predicate: Annotated[str, typer.Option("--predicate", "-p", help="c
     if floor is not None and floors is not None:
         raise ValueError("give --floor or --floors, not both")
     fl = parse_mm_list(floors, "--floors") if floors else [None if floor is None else floor / 1000.0]
+    if margins is None:
+        margins = "" if not pred_needs_margin(predicate) else DEFAULT_MARGINS
     _run(ex.frontier(s, predicate, parse_mm_list(margins, "--margins"), fl, fallback), db, quiet)
 
 
 @handles_errors
 def fallback(predicate: Annotated[str, typer.Option("--predicate", "-p", help="conj | two-site | composite | ...")] = "conj",
-             margin: Annotated[Optional[float], typer.Option("--margin", help="Margin in mm.")] = 20.0,
+             margin: Annotated[Optional[float], typer.Option("--margin", help="Margin in mm [default: 20; none for contact].")] = None,
              floor: Annotated[Optional[float], typer.Option("--floor", help="Composite floor in mm.")] = None,
              fallbacks: Annotated[str, typer.Option("--fallbacks", help="Comma-separated: hold,retreat,search,barrier")] = "hold,retreat,search,barrier",
              alpha: Annotated[float, typer.Option("--alpha", help="Barrier projection slack budget in (0, 1].")] = 0.5,
@@ -124,6 +163,8 @@ def fallback(predicate: Annotated[str, typer.Option("--predicate", "-p", help="c
     """Fallback strategies at a fixed predicate and margin: one arm per fallback plus the unfiltered arm."""
     s = _settings(workcell, policy, episodes, seed_start, workers, allowance, horizon, max_steps, unnorm_key, instruction, trust_remote_code, center_crop)
     fbs = [f.strip() for f in fallbacks.split(",") if f.strip()]
+    if margin is None and pred_needs_margin(predicate):
+        margin = 20.0
     plan = ex.fallback(s, predicate, None if margin is None else margin / 1000.0, fbs, None if floor is None else floor / 1000.0,
                        alpha, search_to_boundary)
     _run(plan, db, quiet)
@@ -131,7 +172,7 @@ def fallback(predicate: Annotated[str, typer.Option("--predicate", "-p", help="c
 
 @handles_errors
 def noise(predicate: Annotated[str, typer.Option("--predicate", "-p", help="conj | two-site | composite | ...")] = "two-site",
-          margin: Annotated[float, typer.Option("--margin", help="Margin in mm.")] = 10.0,
+          margin: Annotated[Optional[float], typer.Option("--margin", help="Margin in mm [default: 10; none for contact].")] = None,
           floor: Annotated[Optional[float], typer.Option("--floor", help="Composite floor in mm.")] = None,
           terminal_sigma: Annotated[str, typer.Option("--terminal-sigma", help="Terminal bias std devs in mm, comma-separated.")] = "5,10,20",
           payload_sigma: Annotated[str, typer.Option("--payload-sigma", help="Payload bias std devs in mm, comma-separated.")] = "10",
@@ -142,6 +183,8 @@ def noise(predicate: Annotated[str, typer.Option("--predicate", "-p", help="conj
           trust_remote_code: TrustRemote = False, center_crop: CenterCrop = False) -> None:
     """Sensing error: the exact-geometry arm and one arm per standing clearance bias, hazard on true geometry."""
     s = _settings(workcell, policy, episodes, seed_start, workers, allowance, horizon, max_steps, unnorm_key, instruction, trust_remote_code, center_crop)
-    plan = ex.noise(s, predicate, margin / 1000.0, parse_mm_list(terminal_sigma, "--terminal-sigma"),
+    if margin is None and pred_needs_margin(predicate):
+        margin = 10.0
+    plan = ex.noise(s, predicate, None if margin is None else margin / 1000.0, parse_mm_list(terminal_sigma, "--terminal-sigma"),
                     parse_mm_list(payload_sigma, "--payload-sigma"), None if floor is None else floor / 1000.0, fallback)
     _run(plan, db, quiet)

@@ -15,7 +15,7 @@ class RichProgress:
         self.bar = Progress(
             TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
             TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
-            TextColumn("{task.fields[arm]}"), console=err, disable=quiet or not err.is_terminal, transient=False,
+            TextColumn("{task.fields[arm]}", markup=False), console=err, disable=quiet or not err.is_terminal, transient=False,
         )
         self.task = None
         self.quiet = quiet
@@ -32,7 +32,7 @@ class RichProgress:
         self._start_done = done
         self.task = self.bar.add_task("episodes", total=total, completed=done, rate="", arm="")
         if done and not self.quiet:
-            err.print(f"{done} of {total} episodes already stored; running the other {total - done}", highlight=False)
+            err.print(f"{done} of {total} episodes already stored; running the other {total - done}", highlight=False, markup=False)
 
     def episode(self, arm: ArmConfig) -> None:
         self.bar.advance(self.task)

@@ -2,17 +2,23 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
+from ..errors import InputError, TwotermError
 from ..report import build_report, load_arms
 from ..report.figure import write_frontier
-from ..report.render import to_csv, to_latex, to_markdown, to_rich
+from ..report.render import to_csv, to_latex, to_markdown
 from ..store import open_store
 from ..store.engine import StoreError, database_url, sqlite_path
-from .common import DbOption, handles_errors, out
+from .common import DbOption, handles_errors, out, rich_table
+
+
+class ReportNotWritten(TwotermError):
+    """The report files could not be written where --out points (a file, a read-only place, a full disk)."""
 
 
 @handles_errors
@@ -26,30 +32,34 @@ def report(
     error_bars: Annotated[bool, typer.Option("--error-bars", help="Wilson 95% error bars on the frontier figure.")] = False,
 ) -> None:
     """Print the paper's tables from the database; --out DIR also writes Markdown, CSV, LaTeX and figures."""
-    if allowance < 0:
-        raise ValueError(f"--allowance must be >= 0 mm, got {allowance:g}")
+    if not math.isfinite(allowance) or allowance < 0:
+        raise InputError(f"--allowance must be a finite number >= 0 mm, got {allowance:g}")
     path = sqlite_path(database_url(db))
     if path is not None and not path.exists():
         raise StoreError(f"no database at {path}; run an experiment first (e.g. twoterm frontier)")
-    store = open_store(db, create=False)
+    store = open_store(db, readonly=True)
     arms = load_arms(store, workcell=workcell, policy=policy, run=run)
     if not any(a.n for a in arms):
         raise StoreError("no finished episodes match; check --workcell, --policy and --run (twoterm sql \"SELECT * FROM arm_summary\")")
     a_m = allowance / 1000.0
     tables = build_report(arms, a_m)
     for t in tables:
-        out.print(to_rich(t))
+        out.print(rich_table(t))
     if out_dir is not None:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        for t in tables:
-            (out_dir / f"{t.key}.md").write_text(to_markdown(t))
-            (out_dir / f"{t.key}.csv").write_text(to_csv(t))
-            (out_dir / f"{t.key}.tex").write_text(to_latex(t))
         groups: dict[str, list] = {}
         for a in arms:
             if a.n:
                 groups.setdefault(f"{a.config.workcell} ({a.config.policy})", []).append(a)
         groups = {k: v for k, v in groups.items() if any(x.config.filtered and x.config.noise_kind == "none" for x in v)}
-        if groups:
-            write_frontier(groups, a_m, out_dir, error_bars)
-        out.print(f"wrote {len(tables)} tables{' and frontier.png/pdf' if groups else ''} to {out_dir}", highlight=False)
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            for t in tables:
+                (out_dir / f"{t.key}.md").write_text(to_markdown(t))
+                (out_dir / f"{t.key}.csv").write_text(to_csv(t))
+                (out_dir / f"{t.key}.tex").write_text(to_latex(t))
+            if groups:
+                write_frontier(groups, a_m, out_dir, error_bars)
+        except OSError as exc:
+            where = exc.filename or out_dir
+            raise ReportNotWritten(f"--out {out_dir}: cannot write {where}: {exc.strerror or exc}") from None
+        out.print(f"wrote {len(tables)} tables{' and frontier.png/pdf' if groups else ''} to {out_dir}", highlight=False, markup=False)

@@ -7,9 +7,10 @@ from typing import Annotated
 
 import typer
 from rich.table import Table
+from rich.text import Text
 
 from ..workcells import spec as wspec
-from .common import handles_errors, out
+from .common import handles_errors, out, plain
 
 app = typer.Typer(help="List the built-in workcells or show one's resolved parameters.", invoke_without_command=True)
 
@@ -24,7 +25,7 @@ def list_workcells(ctx: typer.Context) -> None:
     for name in wspec.builtin_names():
         s = wspec.load(name)
         label = f"{name} (default)" if name == wspec.DEFAULT_WORKCELL else name
-        t.add_row(label, s.condition, s.payload, s.policy, s.description)
+        t.add_row(*(Text(str(v)) for v in (label, s.condition, s.payload, s.policy, s.description)))
     out.print(t)
 
 
@@ -40,15 +41,19 @@ def show(
     if as_json:
         out.print_json(json.dumps(d))
         return
-    out.print(f"[bold]{s.name}[/]  ({s.source})\n{s.description}", highlight=False)
+    out.print(plain((s.name, "bold"), f"  ({s.source})\n{s.description}"), highlight=False)
     t = Table("parameter", "value", show_header=False)
+
+    def row(k: str, v) -> None:
+        t.add_row(Text(k), Text(str(v)))
+
     for k in ("condition", "instruction", "payload", "policy", "max_steps"):
-        t.add_row(k, str(d[k]))
+        row(k, d[k])
     for k, v in d["task"].items():
-        t.add_row(f"task.{k}", str(v))
+        row(f"task.{k}", v)
     for i, m in enumerate(d["module"]):
         for k, v in m.items():
-            t.add_row(f"module[{i}].{k}", str(v))
+            row(f"module[{i}].{k}", v)
     for k, v in d.get("layout", {}).items():
-        t.add_row(f"layout.{k}", str(v))
+        row(f"layout.{k}", v)
     out.print(t)

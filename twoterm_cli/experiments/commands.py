@@ -10,7 +10,8 @@ import math
 from dataclasses import dataclass
 
 from ..arms import ArmConfig
-from ..runner import fallback_name, predicate_name
+from ..runner import fallback_name as _fallback_name
+from ..runner import predicate_name as _predicate_name
 from ..store import Store
 from .common import ExperimentError, Progress, RunResult, Settings, run_arms
 
@@ -32,6 +33,22 @@ def run_plan(store: Store, plan: Plan, argv: list[str] = (), progress: Progress 
 #: Predicates the occupancy experiment evaluates offline (the paper's "Excess-region occupancy").
 OCCUPANCY_PREDICATES = ("conjunctive", "single_terminal", "two_site", "midpoint", "gap_box")
 MARGINLESS = ("contact",)
+
+
+def predicate_name(name: str) -> str:
+    """Return the stored predicate name for a CLI or stored name; raise ExperimentError with a suggestion."""
+    try:
+        return _predicate_name(name)
+    except ValueError as exc:
+        raise ExperimentError(str(exc)) from None
+
+
+def fallback_name(name: str) -> str:
+    """Return the stored fallback name for a CLI or stored name; raise ExperimentError with a suggestion."""
+    try:
+        return _fallback_name(name)
+    except ValueError as exc:
+        raise ExperimentError(str(exc)) from None
 
 
 def _margin(value_m: float, what: str = "--margin") -> float:
@@ -61,7 +78,12 @@ def _policy_extra(s: Settings) -> dict:
 
 def _check_filter(predicate: str, margins_m: list[float], floors_m: list[float | None], option: str = "--margin") -> str:
     pred = predicate_name(predicate)
-    if pred not in MARGINLESS:
+    if pred in MARGINLESS:
+        given = [m for m in margins_m if m is not None]
+        if given:
+            shown = ",".join(f"{m * 1000:g}" for m in given)
+            raise ExperimentError(f"--predicate {predicate} takes no margin (the contact monitor rejects any contact); got {option} {shown}")
+    else:
         for m in margins_m:
             _margin(m, option)
     if any(f is not None for f in floors_m):
@@ -121,7 +143,7 @@ def fallback(settings: Settings, predicate: str, margin_m: float | None, fallbac
              floor_m: float | None = None, alpha: float = 0.5, search_to_boundary: bool = False) -> Plan:
     """Plan one arm per fallback at a fixed predicate and margin, plus the unfiltered arm."""
     settings.validate()
-    pred = _check_filter(predicate, [margin_m] if pred_needs_margin(predicate) else [], [floor_m])
+    pred = _check_filter(predicate, [margin_m], [floor_m])
     if not (math.isfinite(alpha) and 0 < alpha <= 1):
         raise ExperimentError(f"--alpha must lie in (0, 1], got {alpha!r}")
     fbs = [fallback_name(f) for f in fallbacks]

@@ -7,17 +7,25 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from ..arms import ArmConfig
+from ..errors import InputError, TwotermError
 from ..executor import EpisodeTask, LocalExecutor, WorkerDied, default_workers
-from ..store import Store
+from ..store import Store, StoreError
 from ..workcells.spec import load
 
+#: Upper bounds checked before anything is written (docs/commands.md).
+MAX_EPISODES = 100_000  # per arm: about a month of simulation on two cores
+MAX_HORIZON = 50  # forecast steps; the paper uses 3
+MAX_STEPS = 100_000  # control steps per episode: 83 simulated minutes at 20 Hz
+WORKERS_PER_CORE = 4
+MAX_SEED = 2**63 - 1  # seeds are stored as signed 64-bit integers
 
-class ExperimentError(ValueError):
+
+class ExperimentError(InputError):
     """An experiment was asked for something invalid (the message names the value)."""
 
 
-class Interrupted(Exception):
-    """The run was stopped (Ctrl-C or a worker died); finished episodes are saved; rerun to resume."""
+class Interrupted(TwotermError):
+    """The run was stopped (Ctrl-C, SIGTERM or a worker died); finished episodes are saved; rerun to resume."""
 
 
 @dataclass(frozen=True)
@@ -36,18 +44,27 @@ class Settings:
 
     def validate(self) -> None:
         """Raise ExperimentError (or WorkcellError) for any bad value, before anything is opened."""
-        if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or self.episodes <= 0:
-            raise ExperimentError(f"--episodes must be a positive integer, got {self.episodes!r}")
-        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers <= 0:
-            raise ExperimentError(f"--workers must be a positive integer, got {self.workers!r}")
-        if not isinstance(self.seed_start, int) or self.seed_start < 0:
+        def whole(v) -> bool:
+            return isinstance(v, int) and not isinstance(v, bool)
+
+        if not whole(self.episodes) or not 0 < self.episodes <= MAX_EPISODES:
+            raise ExperimentError(f"--episodes must be an integer from 1 to {MAX_EPISODES}, got {self.episodes!r}")
+        cores = default_workers()
+        if not whole(self.workers) or not 0 < self.workers <= WORKERS_PER_CORE * cores:
+            raise ExperimentError(f"--workers must be an integer from 1 to {WORKERS_PER_CORE * cores}"
+                                  f" ({WORKERS_PER_CORE} x the {cores} cores this process may use), got {self.workers!r}")
+        if not whole(self.seed_start) or self.seed_start < 0:
             raise ExperimentError(f"--seed-start must be an integer >= 0, got {self.seed_start!r}")
-        if not math.isfinite(self.allowance_m) or self.allowance_m < 0:
-            raise ExperimentError(f"--allowance must be >= 0 mm, got {self.allowance_m * 1000:g}")
-        if not isinstance(self.horizon, int) or self.horizon < 1:
-            raise ExperimentError(f"--horizon must be an integer >= 1, got {self.horizon!r}")
-        if self.max_steps is not None and self.max_steps < 1:
-            raise ExperimentError(f"--max-steps must be >= 1, got {self.max_steps!r}")
+        if self.seed_start + self.episodes - 1 > MAX_SEED:
+            raise ExperimentError(f"seeds must fit a signed 64-bit integer: --seed-start + --episodes - 1 must be <= {MAX_SEED},"
+                                  f" got {self.seed_start + self.episodes - 1}")
+        if not isinstance(self.allowance_m, (int, float)) or not math.isfinite(self.allowance_m) or self.allowance_m < 0:
+            shown = f"{self.allowance_m * 1000:g}" if isinstance(self.allowance_m, (int, float)) else repr(self.allowance_m)
+            raise ExperimentError(f"--allowance must be a finite number >= 0 mm, got {shown}")
+        if not whole(self.horizon) or not 1 <= self.horizon <= MAX_HORIZON:
+            raise ExperimentError(f"--horizon must be an integer from 1 to {MAX_HORIZON}, got {self.horizon!r}")
+        if self.max_steps is not None and (not whole(self.max_steps) or not 1 <= self.max_steps <= MAX_STEPS):
+            raise ExperimentError(f"--max-steps must be an integer from 1 to {MAX_STEPS}, got {self.max_steps!r}")
         if not self.workcells:
             raise ExperimentError("at least one --workcell is needed")
         from ..policies.base import make_policy_check
@@ -75,13 +92,18 @@ class Progress(Protocol):
 
 @dataclass
 class RunResult:
-    """What a command ran: its run id, its arms (config and id), and how many episodes it added."""
+    """What a command ran: its run id, its arms (config and id), and how many episodes it added.
+
+    ``skipped`` counts episodes this run finished that another writer (a
+    command running at the same time on a shared arm) had stored first.
+    """
 
     run_id: int
     arms: list[tuple[int, ArmConfig]]
     added: int
     errors: int
     settings: Settings
+    skipped: int = 0
 
 
 def run_arms(store: Store, command: str, argv: list[str], arms: list[ArmConfig], settings: Settings,
@@ -102,12 +124,15 @@ def run_arms(store: Store, command: str, argv: list[str], arms: list[ArmConfig],
         tasks += [EpisodeTask(arm, s, settings.max_steps, settings.policy_options, occupancy) for s in settings.seeds if s not in done]
     if progress:
         progress.begin(total, total - len(tasks))
-    added = errors = 0
+    added = errors = skipped = 0
     status = "failed"
     try:
         for task, res in LocalExecutor(settings.workers).run(tasks):
-            added += store.record(run_id, arm_of[task.arm.config_hash], res.record)
-            errors += res.record.status != "ok"
+            if store.record(run_id, arm_of[task.arm.config_hash], res.record):
+                added += 1
+                errors += res.record.status != "ok"
+            else:
+                skipped += 1
             if progress:
                 progress.episode(task.arm)
         status = "finished"
@@ -115,8 +140,16 @@ def run_arms(store: Store, command: str, argv: list[str], arms: list[ArmConfig],
         status = "interrupted"
         raise Interrupted(f"a worker process died; {added} finished episodes are saved; run the same command again to resume") from None
     except KeyboardInterrupt:
+        # Ctrl-C, or SIGTERM where the caller turns it into KeyboardInterrupt (the CLI does).
         status = "interrupted"
         raise Interrupted(f"stopped; {added} finished episodes are saved; run the same command again to resume") from None
     finally:
-        store.finish_run(run_id, status)
-    return RunResult(run_id, ids, added, errors, settings)
+        try:
+            store.finish_run(run_id, status)
+        except StoreError:
+            # A full disk or a vanished file: the error that stopped the run
+            # says more; the run row stays 'running' until the next command
+            # finds its process gone and marks it interrupted.
+            if status == "finished":
+                raise
+    return RunResult(run_id, ids, added, errors, settings, skipped)

@@ -1,20 +1,41 @@
-"""Read-only SQL over a results database, refusing any statement that would write."""
+"""Read-only SQL over a results database: streamed, time-limited, refusing any statement that would write."""
 
 from __future__ import annotations
 
 import sqlite3
+import time
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Callable, Iterator
 
-from sqlalchemy import create_engine, text
+from sqlalchemy import text
 
-from .engine import StoreError, database_url, sqlite_path
+from ..errors import TwotermError
+from .engine import StoreError, _check_location, _make_engine, connect_readonly, database_url, sqlite_path, wrap_db_errors
+
+#: Seconds a query may run by default (`twoterm sql --timeout`).
+DEFAULT_TIMEOUT_S = 300.0
+#: Longest string or blob a query may build (SQLite's own limit is 1 GB).
+MAX_VALUE_BYTES = 1 << 27
+# The progress handler runs every this many SQLite VM instructions: often
+# enough that a timeout or Ctrl-C stops a query within milliseconds.
+_PROGRESS_OPS = 1000
+_FETCH = 256
 
 
 class ReadOnlyViolation(StoreError):
-    """A statement given to the read-only query would write or attach."""
+    """A statement given to the read-only query would write, attach or call an unsafe function."""
 
 
-# PRAGMAs that only read (and only when given no value).
+class QueryTimeout(StoreError):
+    """A read-only query ran longer than its time limit and was stopped."""
+
+
+class QueryCancelled(TwotermError):
+    """A read-only query was stopped by its caller (Ctrl-C)."""
+
+
+# PRAGMAs that only read when given no value.
 _READ_PRAGMAS = {
     "table_info", "table_xinfo", "table_list", "index_list", "index_info", "index_xinfo",
     "foreign_key_list", "foreign_key_check", "user_version", "schema_version", "application_id",
@@ -22,8 +43,20 @@ _READ_PRAGMAS = {
     "collation_list", "pragma_list", "module_list", "encoding", "integrity_check", "quick_check",
     "freelist_count", "data_version", "foreign_keys", "busy_timeout", "query_only",
 }
+# PRAGMAs whose argument names a table or index (or a row limit) instead of setting a value.
+_READ_PRAGMAS_WITH_ARGUMENT = {
+    "table_info", "table_xinfo", "table_list", "index_list", "index_info", "index_xinfo",
+    "foreign_key_list", "foreign_key_check", "integrity_check", "quick_check",
+}
+# Functions that reach outside the database or hand out C pointers: fts3_tokenizer
+# returns (and accepts) a tokenizer's address, load_extension runs native code, the
+# shell's file functions read and write arbitrary files.
+UNSAFE_FUNCTIONS = frozenset({
+    "load_extension", "fts3_tokenizer", "fts5", "readfile", "writefile", "edit", "fsdir", "zipfile",
+    "sqlar_compress", "sqlar_uncompress", "shell_add_schema",
+})
 
-_ALLOWED = {sqlite3.SQLITE_SELECT, sqlite3.SQLITE_READ, sqlite3.SQLITE_FUNCTION, getattr(sqlite3, "SQLITE_RECURSIVE", 33)}
+_ALLOWED = {sqlite3.SQLITE_SELECT, sqlite3.SQLITE_READ, getattr(sqlite3, "SQLITE_RECURSIVE", 33)}
 
 _ACTION_NAMES = {
     v: k.removeprefix("SQLITE_") for k, v in vars(sqlite3).items()
@@ -36,8 +69,15 @@ def _authorizer(refused: list[str]):
     def check(action: int, arg1, arg2, _db, _trigger) -> int:
         if action in _ALLOWED:
             return sqlite3.SQLITE_OK
-        if action == sqlite3.SQLITE_PRAGMA and arg2 is None and (arg1 or "").lower() in _READ_PRAGMAS:
-            return sqlite3.SQLITE_OK
+        if action == sqlite3.SQLITE_FUNCTION:
+            if (arg2 or "").lower() not in UNSAFE_FUNCTIONS:
+                return sqlite3.SQLITE_OK
+            refused.append(f"function {arg2}()")
+            return sqlite3.SQLITE_DENY
+        if action == sqlite3.SQLITE_PRAGMA:
+            name = (arg1 or "").lower()
+            if (arg2 is None and name in _READ_PRAGMAS) or (arg2 is not None and name in _READ_PRAGMAS_WITH_ARGUMENT):
+                return sqlite3.SQLITE_OK
         name = _ACTION_NAMES.get(action, str(action))
         refused.append(f"{name} {arg1}" + (f"={arg2}" if action == sqlite3.SQLITE_PRAGMA and arg2 is not None else "") if arg1 else name)
         return sqlite3.SQLITE_DENY
@@ -45,37 +85,86 @@ def _authorizer(refused: list[str]):
     return check
 
 
-def query(db: str | None, sql: str) -> tuple[list[str], list[tuple]]:
-    """Return (column names, rows) of one read-only statement on ``db``.
+def unique_columns(names: list[str]) -> list[str]:
+    """Return ``names`` with repeats made distinct: ``a, a, b`` becomes ``a, a_2, b``."""
+    seen = set(names)
+    out, count = [], {}
+    for n in names:
+        if n not in count:
+            count[n] = 1
+            out.append(n)
+            continue
+        k = count[n]
+        while True:
+            k += 1
+            cand = f"{n}_{k}"
+            if cand not in seen:
+                break
+        count[n] = k
+        seen.add(cand)
+        out.append(cand)
+    return out
 
-    SQLite files are opened with ``mode=ro`` and an authorizer that denies
-    every action but reading; a writing statement raises ReadOnlyViolation
-    and changes nothing. Other databases run it in a transaction that is
-    always rolled back.
+
+class Rows:
+    """The result of a streamed query: ``columns`` (as the statement named them) and rows as fetched."""
+
+    def __init__(self, columns: list[str], fetch: Callable[[], list[tuple]], translate):
+        self.columns = columns
+        self._fetch = fetch
+        self._translate = translate
+
+    def __iter__(self) -> Iterator[tuple]:
+        while True:
+            with self._translate():
+                batch = self._fetch()
+            if not batch:
+                return
+            yield from batch
+
+
+@contextmanager
+def stream(db: str | None, sql: str, timeout_s: float | None = DEFAULT_TIMEOUT_S,
+           cancelled: Callable[[], bool] | None = None) -> Iterator[Rows]:
+    """Yield the rows of one read-only statement on ``db`` as SQLite produces them.
+
+    SQLite files are opened so they cannot be written (see
+    :func:`~twoterm_cli.store.engine.connect_readonly`) and with an
+    authorizer that denies every action but reading, attaching and unsafe
+    functions included: a writing statement raises ReadOnlyViolation and
+    changes nothing. The query stops with QueryTimeout after ``timeout_s``
+    seconds (None or 0: no limit) and with QueryCancelled as soon as
+    ``cancelled()`` returns true; both are checked while SQLite works, not
+    only between rows. Other databases run the statement in a transaction
+    that is always rolled back (no time limit there).
     """
     url = database_url(db)
     path = sqlite_path(url)
     if path is None:
-        engine = create_engine(url)
-        with engine.connect() as conn:
-            trans = conn.begin()
-            try:
-                res = conn.execute(text(sql))
-                cols = list(res.keys()) if res.returns_rows else []
-                rows = [tuple(r) for r in res] if res.returns_rows else []
-            finally:
-                trans.rollback()
-        return cols, rows
+        with _stream_other(url, sql) as rows:
+            yield rows
+        return
+    _check_location(path, write=False)
     if not Path(path).exists():
         raise StoreError(f"no database at {path}")
-    conn = sqlite3.connect(f"{Path(path).resolve().as_uri()}?mode=ro", uri=True)
+    conn = connect_readonly(path)
     refused: list[str] = []
-    try:
-        conn.set_authorizer(_authorizer(refused))
+    deadline = time.monotonic() + timeout_s if timeout_s else None
+
+    def progress() -> int:
+        if cancelled is not None and cancelled():
+            return 1
+        return 1 if deadline is not None and time.monotonic() > deadline else 0
+
+    @contextmanager
+    def translate():
         try:
-            cur = conn.execute(sql)
-            rows = cur.fetchall()
+            yield
         except sqlite3.DatabaseError as exc:
+            if cancelled is not None and cancelled():
+                raise QueryCancelled("query stopped") from None
+            if "interrupted" in str(exc) and deadline is not None and time.monotonic() > deadline:
+                raise QueryTimeout(f"query stopped after {timeout_s:g} s (raise the limit with --timeout SECONDS, 0 for none)") from None
             if refused:
                 # DROP/CREATE first touch sqlite_master; name the statement's own action.
                 main = next((r for r in refused if "sqlite_master" not in r and "sqlite_temp_master" not in r), refused[0])
@@ -83,9 +172,41 @@ def query(db: str | None, sql: str) -> tuple[list[str], list[tuple]]:
             if "readonly" in str(exc) or "read-only" in str(exc):
                 raise ReadOnlyViolation(f"refused: twoterm sql is read-only ({exc})") from None
             raise StoreError(f"SQL error: {exc}") from None
-        except sqlite3.ProgrammingError as exc:
+        except (sqlite3.ProgrammingError, sqlite3.Warning) as exc:
+            # e.g. "You can only execute one statement at a time."
             raise StoreError(f"SQL error: {exc}") from None
+
+    try:
+        if hasattr(conn, "setlimit"):
+            conn.setlimit(sqlite3.SQLITE_LIMIT_LENGTH, MAX_VALUE_BYTES)
+        conn.set_authorizer(_authorizer(refused))
+        conn.set_progress_handler(progress, _PROGRESS_OPS)
+        with translate():
+            cur = conn.execute(sql)
         cols = [d[0] for d in cur.description] if cur.description else []
-        return cols, rows
+        yield Rows(cols, lambda: cur.fetchmany(_FETCH), translate)
     finally:
         conn.close()
+
+
+@contextmanager
+def _stream_other(url: str, sql: str) -> Iterator[Rows]:
+    engine = _make_engine(url)
+    try:
+        with wrap_db_errors(), engine.connect() as conn:
+            trans = conn.begin()
+            try:
+                res = conn.execution_options(stream_results=True).execute(text(sql))
+                cols = list(res.keys()) if res.returns_rows else []
+                fetch = (lambda: [tuple(r) for r in res.fetchmany(_FETCH)]) if res.returns_rows else (lambda: [])
+                yield Rows(cols, fetch, wrap_db_errors)
+            finally:
+                trans.rollback()
+    finally:
+        engine.dispose()
+
+
+def query(db: str | None, sql: str, timeout_s: float | None = DEFAULT_TIMEOUT_S) -> tuple[list[str], list[tuple]]:
+    """Return (column names, all rows) of one read-only statement on ``db`` (see :func:`stream`)."""
+    with stream(db, sql, timeout_s) as rows:
+        return rows.columns, list(rows)

@@ -7,15 +7,18 @@ import math
 import os
 import socket
 from contextlib import contextmanager
-from datetime import datetime, timezone
+from datetime import datetime, timedelta, timezone
+from pathlib import Path
 from typing import Iterator
 
-from sqlalchemy import Engine, delete, insert, select, update
+from sqlalchemy import Connection, Engine, delete, insert, select, update
+from sqlalchemy.dialects import postgresql, sqlite
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from .. import __version__
 from ..arms import ArmConfig
-from .engine import database_url, open_engine
+from .engine import database_url, display_url, open_engine, wrap_db_errors, write_transaction
 from .models import Arm, Episode, PredicateActivation, Run, Step, StepClearance
 from .records import EpisodeRecord
 
@@ -36,13 +39,22 @@ class Store:
         self.engine = engine
         self.url = url
 
+    @property
+    def display_url(self) -> str:
+        """Return the URL with any password masked."""
+        return display_url(self.url)
+
     @contextmanager
     def session(self) -> Iterator[Session]:
-        """Yield a session that commits on success, rolls back on error, and always closes."""
+        """Yield a session that commits on success, rolls back on error, and always closes.
+
+        A locked, full, read-only or corrupt database raises StoreError.
+        """
         s = Session(self.engine, expire_on_commit=False)
         try:
-            yield s
-            s.commit()
+            with wrap_db_errors():
+                yield s
+                s.commit()
         except BaseException:
             s.rollback()
             raise
@@ -66,6 +78,22 @@ class Store:
         with self.session() as s:
             s.execute(update(Run).where(Run.id == run_id).values(status=status, finished_at=_now()))
 
+    def mark_stale_runs(self) -> list[int]:
+        """Mark 'interrupted' the runs of this host still 'running' whose process is gone; return their ids.
+
+        A run records its host and pid; only runs of this host can be checked
+        (a pid means nothing on another machine), and a run without a pid
+        (written before schema 0004) is left alone. Their finished_at stays
+        NULL: when the process died is not known.
+        """
+        host = socket.gethostname()
+        with self.session() as s:
+            rows = s.execute(select(Run.id, Run.pid, Run.started_at).where(Run.status == "running", Run.host == host)).all()
+            stale = [r.id for r in rows if r.pid is not None and not _process_alive(r.pid, r.started_at)]
+            if stale:
+                s.execute(update(Run).where(Run.id.in_(stale), Run.status == "running").values(status="interrupted"))
+        return stale
+
     # -- arms -----------------------------------------------------------------
     def arm_id(self, arm: ArmConfig) -> int:
         """Return the id of ``arm``, inserting it if new (arms are keyed by config hash)."""
@@ -74,14 +102,15 @@ class Store:
             found = s.scalar(select(Arm.id).where(Arm.config_hash == h))
             if found is not None:
                 return found
-            row = Arm(
-                config_hash=h, workcell=arm.workcell, policy=arm.policy, predicate=arm.predicate,
-                margin_m=arm.margin_m, floor_m=arm.floor_m, fallback=arm.fallback, horizon=arm.horizon,
-                noise_kind=arm.noise_kind, noise_sigma_m=arm.noise_sigma_m, config_json=arm.to_json(),
-            )
-            s.add(row)
-            s.flush()
-            return row.id
+        values = dict(
+            config_hash=h, workcell=arm.workcell, policy=arm.policy, predicate=arm.predicate,
+            margin_m=arm.margin_m, floor_m=arm.floor_m, fallback=arm.fallback, horizon=arm.horizon,
+            noise_kind=arm.noise_kind, noise_sigma_m=arm.noise_sigma_m, config_json=arm.to_json(),
+        )
+        with write_transaction(self.engine) as conn:
+            # Another command may insert the same arm at the same moment: whoever is second reads the first's row.
+            new = _insert_ignore(conn, Arm, values, ["config_hash"])
+            return new if new is not None else conn.scalar(select(Arm.id).where(Arm.config_hash == h))
 
     # -- episodes -------------------------------------------------------------
     def done_seeds(self, arm_id: int) -> set[int]:
@@ -94,8 +123,10 @@ class Store:
 
         An earlier error row for the same (arm, seed) is replaced, so a rerun
         retries failed episodes; the episode is either wholly present or absent.
+        An (arm, seed) that another writer (a second command sharing an arm)
+        stored first is skipped, never an error: both ran the same episode.
         """
-        with self.engine.begin() as conn:
+        with write_transaction(self.engine) as conn:
             prev = conn.execute(
                 select(Episode.id, Episode.status).where(Episode.arm_id == arm_id, Episode.seed == rec.seed)
             ).first()
@@ -107,14 +138,14 @@ class Store:
                 conn.execute(delete(Step).where(Step.episode_id == prev.id))
                 conn.execute(delete(Episode).where(Episode.id == prev.id))
             tight = rec.tightest_clearance_m
-            ep_id = conn.execute(
-                insert(Episode).values(
-                    arm_id=arm_id, run_id=run_id, seed=int(rec.seed), status=rec.status, error=rec.error,
-                    success=None if rec.success is None else bool(rec.success), steps=rec.steps,
-                    interventions=rec.interventions, contact_steps=rec.contact_steps,
-                    tightest_clearance_m=tight, n_modules=rec.n_modules, wall_s=rec.wall_s,
-                )
-            ).inserted_primary_key[0]
+            ep_id = _insert_ignore(conn, Episode, dict(
+                arm_id=arm_id, run_id=run_id, seed=int(rec.seed), status=rec.status, error=rec.error,
+                success=None if rec.success is None else bool(rec.success), steps=rec.steps,
+                interventions=rec.interventions, contact_steps=rec.contact_steps,
+                tightest_clearance_m=tight, n_modules=rec.n_modules, wall_s=rec.wall_s,
+            ), ["arm_id", "seed"])
+            if ep_id is None:
+                return False
             if rec.steps:
                 conn.execute(insert(Step), _step_rows(ep_id, rec))
                 conn.execute(insert(StepClearance), _clearance_rows(ep_id, rec))
@@ -124,6 +155,49 @@ class Store:
                     for (p, m), n in sorted(rec.activations.items())
                 ])
         return True
+
+
+def _insert_ignore(conn: Connection, model, values: dict, keys: list[str]) -> int | None:
+    """Insert one row and return its id, or None if a row with the same ``keys`` exists (nothing is written)."""
+    if conn.dialect.name in ("sqlite", "postgresql"):
+        dialect_insert = sqlite.insert if conn.dialect.name == "sqlite" else postgresql.insert
+        stmt = dialect_insert(model).values(**values).on_conflict_do_nothing(index_elements=keys).returning(model.id)
+        return conn.execute(stmt).scalar()
+    try:
+        with conn.begin_nested():
+            return conn.execute(insert(model).values(**values)).inserted_primary_key[0]
+    except IntegrityError:
+        return None
+
+
+def _process_alive(pid: int, started_at: datetime | None) -> bool:
+    """Return whether ``pid`` may still be the process that started a run at ``started_at`` (UTC)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass  # it exists, owned by someone else
+    except (OverflowError, ValueError):
+        return False
+    # Pids are reused (in containers, within minutes): a process that began
+    # after the run did cannot be the run's.
+    began = _process_start(pid)
+    if began is not None and started_at is not None and began > started_at + timedelta(seconds=2):
+        return False
+    return True
+
+
+def _process_start(pid: int) -> datetime | None:
+    """Return when process ``pid`` started (naive UTC), from /proc; None where there is no /proc."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        ticks = int(stat.rsplit(")", 1)[1].split()[19])  # field 22, starttime, after "pid (comm)"
+        btime = next(int(line.split()[1]) for line in Path("/proc/stat").read_text().splitlines() if line.startswith("btime "))
+        hz = os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, StopIteration):
+        return None
+    return datetime.fromtimestamp(btime + ticks / hz, timezone.utc).replace(tzinfo=None)
 
 
 def _step_rows(ep_id: int, rec: EpisodeRecord) -> list[dict]:
@@ -155,6 +229,14 @@ def _clearance_rows(ep_id: int, rec: EpisodeRecord) -> list[dict]:
     ]
 
 
-def open_store(db: str | os.PathLike | None = None, create: bool = True) -> Store:
-    """Return the store at ``db`` (path or URL; default $TWOTERM_DB or ./twoterm.db), created at head if new."""
-    return Store(open_engine(db, create=create), database_url(db))
+def open_store(db: str | os.PathLike | None = None, create: bool = True, readonly: bool = False) -> Store:
+    """Return the store at ``db`` (path or URL; default $TWOTERM_DB or ./twoterm.db), created at head if new.
+
+    A writing store first marks runs whose process died as interrupted. A
+    ``readonly`` store writes nothing (not even pragmas) and works on a
+    read-only directory or filesystem; it needs an existing database.
+    """
+    store = Store(open_engine(db, create=create and not readonly, readonly=readonly), database_url(db))
+    if not readonly:
+        store.mark_stale_runs()
+    return store
