@@ -43,6 +43,9 @@ def report(
         raise StoreError("no finished episodes match; check --workcell, --policy and --run (twoterm sql \"SELECT * FROM arm_summary\")")
     a_m = allowance / 1000.0
     tables = build_report(arms, a_m)
+    if out_dir is not None:
+        # Before printing anything: a wrong --out is the user's to fix first.
+        _prepare(out_dir)
     for t in tables:
         out.print(rich_table(t))
     if out_dir is not None:
@@ -52,7 +55,6 @@ def report(
                 groups.setdefault(f"{a.config.workcell} ({a.config.policy})", []).append(a)
         groups = {k: v for k, v in groups.items() if any(x.config.filtered and x.config.noise_kind == "none" for x in v)}
         try:
-            out_dir.mkdir(parents=True, exist_ok=True)
             for t in tables:
                 (out_dir / f"{t.key}.md").write_text(to_markdown(t))
                 (out_dir / f"{t.key}.csv").write_text(to_csv(t))
@@ -63,3 +65,12 @@ def report(
             where = exc.filename or out_dir
             raise ReportNotWritten(f"--out {out_dir}: cannot write {where}: {exc.strerror or exc}") from None
         out.print(f"wrote {len(tables)} tables{' and frontier.png/pdf' if groups else ''} to {out_dir}", highlight=False, markup=False)
+
+
+def _prepare(out_dir: Path) -> None:
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise ReportNotWritten(f"--out {out_dir} is not a directory (it, or a folder above it, is a file)") from None
+    except OSError as exc:
+        raise ReportNotWritten(f"--out {out_dir}: cannot create it: {exc.strerror or exc}") from None

@@ -108,8 +108,10 @@ def _db_message(what: str, exc: Exception) -> str:
     low = text.lower()
     if "disk is full" in low or "no space" in low:
         return f"{what}: the disk is full ({text}); episodes finished before this are saved"
-    if "not a database" in low or "malformed" in low:
-        return f"{what}: not a usable SQLite database ({text})"
+    if "not a database" in low:
+        return f"{what}: not a SQLite database ({text})"
+    if "malformed" in low:
+        return f"{what}: the database file is truncated or corrupt ({text})"
     if "readonly" in low or "read-only" in low:
         return f"{what}: cannot write ({text})"
     return f"{what}: {text}"
@@ -245,14 +247,14 @@ def current_revision(engine: Engine) -> str | None:
 
 
 @contextmanager
-def write_transaction(engine: Engine) -> Iterator[Connection]:
+def write_transaction(engine: Engine, what: str = "database") -> Iterator[Connection]:
     """Yield a connection in a transaction that holds the write lock from its first statement.
 
     On SQLite the transaction begins IMMEDIATE: reads inside it see the latest
     committed state and no other writer can commit between them and the
     writes (a deferred transaction would read first and then fail or clash).
     """
-    with wrap_db_errors(), engine.begin() as conn:
+    with wrap_db_errors(what), engine.begin() as conn:
         if engine.dialect.name == "sqlite":
             conn.exec_driver_sql("BEGIN IMMEDIATE")
         yield conn

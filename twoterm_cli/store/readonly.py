@@ -11,7 +11,7 @@ from typing import Callable, Iterator
 from sqlalchemy import text
 
 from ..errors import TwotermError
-from .engine import StoreError, _check_location, _make_engine, connect_readonly, database_url, sqlite_path, wrap_db_errors
+from .engine import StoreError, _make_engine, connect_readonly, database_url, probe, sqlite_path, wrap_db_errors
 
 #: Seconds a query may run by default (`twoterm sql --timeout`).
 DEFAULT_TIMEOUT_S = 300.0
@@ -144,8 +144,9 @@ def stream(db: str | None, sql: str, timeout_s: float | None = DEFAULT_TIMEOUT_S
         with _stream_other(url, sql) as rows:
             yield rows
         return
-    _check_location(path, write=False)
-    if not Path(path).exists():
+    # The probe names a directory, a garbage or truncated file clearly (SQLite
+    # would answer "SELECT 1" from a text file without complaint).
+    if not probe(url).exists:
         raise StoreError(f"no database at {path}")
     conn = connect_readonly(path)
     refused: list[str] = []

@@ -52,7 +52,7 @@ class Store:
         """
         s = Session(self.engine, expire_on_commit=False)
         try:
-            with wrap_db_errors():
+            with wrap_db_errors(self.display_url):
                 yield s
                 s.commit()
         except BaseException:
@@ -107,7 +107,7 @@ class Store:
             margin_m=arm.margin_m, floor_m=arm.floor_m, fallback=arm.fallback, horizon=arm.horizon,
             noise_kind=arm.noise_kind, noise_sigma_m=arm.noise_sigma_m, config_json=arm.to_json(),
         )
-        with write_transaction(self.engine) as conn:
+        with write_transaction(self.engine, self.display_url) as conn:
             # Another command may insert the same arm at the same moment: whoever is second reads the first's row.
             new = _insert_ignore(conn, Arm, values, ["config_hash"])
             return new if new is not None else conn.scalar(select(Arm.id).where(Arm.config_hash == h))
@@ -126,7 +126,7 @@ class Store:
         An (arm, seed) that another writer (a second command sharing an arm)
         stored first is skipped, never an error: both ran the same episode.
         """
-        with write_transaction(self.engine) as conn:
+        with write_transaction(self.engine, self.display_url) as conn:
             prev = conn.execute(
                 select(Episode.id, Episode.status).where(Episode.arm_id == arm_id, Episode.seed == rec.seed)
             ).first()
