@@ -448,6 +448,7 @@ exit 0
     err = (saved / "err").read_text()
     assert (saved / "rc").read_text().strip() == "2", err
     assert "Traceback" not in err and err.strip().startswith("error: ") and "disk is full" in err
+    assert "episodes finished before it are saved" in err
     assert len(err.strip().splitlines()) == 1
     # The disk filled mid-run: what finished before is stored, every stored
     # episode is whole, and the one being written when it filled is absent.

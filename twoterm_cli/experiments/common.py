@@ -143,6 +143,9 @@ def run_arms(store: Store, command: str, argv: list[str], arms: list[ArmConfig],
         # Ctrl-C, or SIGTERM where the caller turns it into KeyboardInterrupt (the CLI does).
         status = "interrupted"
         raise Interrupted(f"stopped; {added} finished episodes are saved; run the same command again to resume") from None
+    except StoreError as exc:
+        # A full disk, a lost file: say what survived.
+        raise type(exc)(f"{exc}; the {added} episodes finished before it are saved") from None
     finally:
         try:
             store.finish_run(run_id, status)

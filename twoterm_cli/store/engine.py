@@ -107,7 +107,7 @@ def _db_message(what: str, exc: Exception) -> str:
     text = str(orig).splitlines()[0] if str(orig) else type(orig).__name__
     low = text.lower()
     if "disk is full" in low or "no space" in low:
-        return f"{what}: the disk is full ({text}); episodes finished before this are saved"
+        return f"{what}: the disk is full ({text})"
     if "not a database" in low:
         return f"{what}: not a SQLite database ({text})"
     if "malformed" in low:
