@@ -509,9 +509,9 @@ def test_user_input_in_errors_prints_literally():
 
 def test_sql_values_print_literally(tmp_path):
     db = _synthetic_db(tmp_path / "m.db")
-    code, out, exc = _cli("sql", "SELECT '[/x]' AS a, '[bold red]x[/]' AS b, 'x\\' AS c", "--db", db)
+    code, out, exc = _cli("sql", "SELECT '[/x]' AS a, '[bold red]x[/]' AS b, 'x\\' AS c, ':smile:' AS d", "--db", db)
     assert code == 0, (out, exc)
-    assert "[/x]" in out and "[bold red]x[/]" in out and "x\\ " in out
+    assert "[/x]" in out and "[bold red]x[/]" in out and "x\\ " in out and ":smile:" in out
 
 
 def test_workcell_text_and_error_brackets_print_literally(tmp_path):
@@ -532,10 +532,10 @@ def test_workcell_text_and_error_brackets_print_literally(tmp_path):
 
 
 def test_report_tables_print_stored_labels_literally(tmp_path):
-    db = _synthetic_db(tmp_path / "lbl.db", workcell="[/x]")
-    code, out, exc = _cli("report", "--db", db)
+    db = _synthetic_db(tmp_path / "lbl.db", workcell="[/x] :smile:")
+    code, out, exc = _cli("report", "--db", db, "--out", tmp_path / ":x: [b]out")
     assert code == 0, (out, exc)
-    assert "Predicate-margin frontier on [/x]" in out
+    assert "Predicate-margin frontier on [/x] :smile:" in out and ":x: [b]out" in out
 
 
 # -- 5. a refused database is not modified ------------------------------------------------

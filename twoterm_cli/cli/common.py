@@ -2,8 +2,9 @@
 
 Rich parses ``[...]`` in strings as markup. Only the program's own text is
 printed as markup; anything that comes from the user or the data (names,
-paths, messages, table cells) goes through :func:`plain` or :func:`rich_table`,
-which print it literally.
+paths, messages, table cells) goes through :func:`plain`, :func:`say` or
+:func:`rich_table`, which print it literally (``markup=False`` alone would
+still turn ``:smile:`` into an emoji).
 """
 
 from __future__ import annotations
@@ -40,6 +41,11 @@ DbOption = Annotated[
 def plain(*parts: str | tuple[str, str]) -> Text:
     """Return a Text of literal strings; a (text, style) pair adds the program's own styling."""
     return Text.assemble(*parts)
+
+
+def say(*parts: str | tuple[str, str], console: Console = out) -> None:
+    """Print one line of literal text (no markup, no :emoji: codes, no highlighting)."""
+    console.print(plain(*parts), highlight=False, soft_wrap=True)
 
 
 def rich_table(t: TableData) -> Table:

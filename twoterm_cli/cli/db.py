@@ -9,7 +9,7 @@ from rich.table import Table
 from rich.text import Text
 
 from ..store import engine as store_engine
-from .common import DbOption, handles_errors, out
+from .common import DbOption, handles_errors, out, say
 
 app = typer.Typer(help="Create, upgrade and inspect the results database.", no_args_is_help=True)
 
@@ -31,7 +31,7 @@ def upgrade(
     before = store_engine.current_revision(engine)
     store_engine.upgrade(engine)
     after = store_engine.current_revision(engine)
-    out.print(f"{store_engine.display_url(url)}: {before or 'new'} -> {after}", highlight=False, markup=False)
+    say(f"{store_engine.display_url(url)}: {before or 'new'} -> {after}")
 
 
 @app.command()
@@ -57,5 +57,5 @@ def info(db: DbOption = None) -> None:
     t.add_column("rows", justify="right")
     for name, n in store_engine.row_counts(engine, _TABLES).items():
         t.add_row(name, "-" if n is None else str(n))
-    out.print(f"revision: {found.revision or 'none'} (this twoterm: {head}; {state})", highlight=False, markup=False)
+    say(f"revision: {found.revision or 'none'} (this twoterm: {head}; {state})")
     out.print(t)

@@ -17,7 +17,7 @@ from ..executor import default_workers
 from ..experiments.commands import pred_needs_margin
 from ..report import command_tables, load_arms
 from ..store import open_store
-from .common import DbOption, error_line, handles_errors, out, rich_table
+from .common import DbOption, error_line, handles_errors, out, rich_table, say
 from .progress import RichProgress
 
 DEFAULT_MARGINS = "5,10,20,30"
@@ -103,8 +103,7 @@ def _run(plan: ex.Plan, db: str | None, quiet: bool) -> None:
     if result.errors:
         error_line(f"{result.errors} episode(s) ended with a simulation error; see episodes.error", "note:", "yellow")
     skipped = f"; {result.skipped} skipped, already stored by another command running at the same time" if result.skipped else ""
-    out.print(f"results: {store.display_url} (run {result.run_id}; {result.added} episodes added{skipped})",
-              highlight=False, soft_wrap=True, markup=False)
+    say(f"results: {store.display_url} (run {result.run_id}; {result.added} episodes added{skipped})")
 
 
 @handles_errors

@@ -5,7 +5,7 @@ from __future__ import annotations
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from ..arms import ArmConfig
-from .common import err
+from .common import err, say
 
 
 class RichProgress:
@@ -32,7 +32,7 @@ class RichProgress:
         self._start_done = done
         self.task = self.bar.add_task("episodes", total=total, completed=done, rate="", arm="")
         if done and not self.quiet:
-            err.print(f"{done} of {total} episodes already stored; running the other {total - done}", highlight=False, markup=False)
+            say(f"{done} of {total} episodes already stored; running the other {total - done}", console=err)
 
     def episode(self, arm: ArmConfig) -> None:
         self.bar.advance(self.task)

@@ -14,7 +14,7 @@ from ..report.figure import write_frontier
 from ..report.render import to_csv, to_latex, to_markdown
 from ..store import open_store
 from ..store.engine import StoreError, database_url, sqlite_path
-from .common import DbOption, handles_errors, out, rich_table
+from .common import DbOption, handles_errors, out, rich_table, say
 
 
 class ReportNotWritten(TwotermError):
@@ -64,7 +64,7 @@ def report(
         except OSError as exc:
             where = exc.filename or out_dir
             raise ReportNotWritten(f"--out {out_dir}: cannot write {where}: {exc.strerror or exc}") from None
-        out.print(f"wrote {len(tables)} tables{' and frontier.png/pdf' if groups else ''} to {out_dir}", highlight=False, markup=False)
+        say(f"wrote {len(tables)} tables{' and frontier.png/pdf' if groups else ''} to {out_dir}")
 
 
 def _prepare(out_dir: Path) -> None:
