@@ -193,3 +193,14 @@ def test_read_only_query_leaves_no_wal_files_and_no_change(db):
     assert query(str(db), "SELECT COUNT(*) FROM step_clearances")[1] == [(120,)]
     assert not Path(f"{db}-wal").exists() and not Path(f"{db}-shm").exists()
     assert hashlib.sha256(db.read_bytes()).hexdigest() == before
+
+
+def test_other_databases_through_sqlalchemy_stream_and_fail_cleanly():
+    # sqlite:// (in memory) takes the path every non-SQLite-file URL takes: a transaction always rolled back.
+    with stream("sqlite://", ENDLESS.replace("FROM c", "FROM c LIMIT 5000", 1)) as rows:
+        assert rows.columns == ["x"] and sum(1 for _ in rows) == 5000
+    code, out = _cli("sql", "SELECT 1 AS a, 2 AS a", "--db", "sqlite://", "--format", "json")
+    assert code == 0 and json.loads(out) == [{"a": 1, "a_2": 2}]
+    for bad in ("SELEC 1", "SELECT * FROM nope"):
+        code, out = _cli("sql", bad, "--db", "sqlite://")
+        assert code == 2 and out.startswith("error: SQL error: ") and "Traceback" not in out

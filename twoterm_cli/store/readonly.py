@@ -5,13 +5,13 @@ from __future__ import annotations
 import sqlite3
 import time
 from contextlib import contextmanager
-from pathlib import Path
 from typing import Callable, Iterator
 
+from sqlalchemy import exc as sa_exc
 from sqlalchemy import text
 
 from ..errors import TwotermError
-from .engine import StoreError, _make_engine, connect_readonly, database_url, probe, sqlite_path, wrap_db_errors
+from .engine import StoreError, _make_engine, connect_readonly, database_url, display_url, probe, sqlite_path, wrap_db_errors
 
 #: Seconds a query may run by default (`twoterm sql --timeout`).
 DEFAULT_TIMEOUT_S = 300.0
@@ -191,16 +191,26 @@ def stream(db: str | None, sql: str, timeout_s: float | None = DEFAULT_TIMEOUT_S
 
 
 @contextmanager
+def _user_sql_errors() -> Iterator[None]:
+    # Here a syntax error or a missing table is the user's statement, not a bug.
+    try:
+        yield
+    except sa_exc.DBAPIError as exc:
+        raise StoreError(f"SQL error: {str(exc.orig).splitlines()[0] if exc.orig else exc}") from None
+
+
+@contextmanager
 def _stream_other(url: str, sql: str) -> Iterator[Rows]:
     engine = _make_engine(url)
     try:
-        with wrap_db_errors(), engine.connect() as conn:
+        with wrap_db_errors(display_url(url)), engine.connect() as conn:
             trans = conn.begin()
             try:
-                res = conn.execution_options(stream_results=True).execute(text(sql))
+                with _user_sql_errors():
+                    res = conn.execution_options(stream_results=True).execute(text(sql))
                 cols = list(res.keys()) if res.returns_rows else []
                 fetch = (lambda: [tuple(r) for r in res.fetchmany(_FETCH)]) if res.returns_rows else (lambda: [])
-                yield Rows(cols, fetch, wrap_db_errors)
+                yield Rows(cols, fetch, _user_sql_errors)
             finally:
                 trans.rollback()
     finally:
