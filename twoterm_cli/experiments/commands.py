@@ -12,7 +12,9 @@ from dataclasses import dataclass
 from ..arms import ArmConfig
 from ..control import FORECAST_GAIN_M
 from ..policies.base import policy_digest
-from ..runner import fallback_name, fallback_params, predicate_name
+from ..runner import fallback_name as _fallback_name
+from ..runner import fallback_params
+from ..runner import predicate_name as _predicate_name
 from ..store import Store
 from ..workcells.spec import WorkcellSpec
 from .common import ExperimentError, Progress, RunResult, Settings, run_arms
@@ -35,6 +37,22 @@ def run_plan(store: Store, plan: Plan, argv: list[str] = (), progress: Progress 
 #: Predicates the occupancy experiment evaluates offline (the paper's "Excess-region occupancy").
 OCCUPANCY_PREDICATES = ("conjunctive", "single_terminal", "two_site", "midpoint", "gap_box")
 MARGINLESS = ("contact",)
+
+
+def predicate_name(name: str) -> str:
+    """Return the stored predicate name for a CLI or stored name; raise ExperimentError with a suggestion."""
+    try:
+        return _predicate_name(name)
+    except ValueError as exc:
+        raise ExperimentError(str(exc)) from None
+
+
+def fallback_name(name: str) -> str:
+    """Return the stored fallback name for a CLI or stored name; raise ExperimentError with a suggestion."""
+    try:
+        return _fallback_name(name)
+    except ValueError as exc:
+        raise ExperimentError(str(exc)) from None
 
 
 def _margin(value_m: float, what: str = "--margin") -> float:
@@ -71,7 +89,12 @@ def _policy_extra(s: Settings) -> dict:
 
 def _check_filter(predicate: str, margins_m: list[float], floors_m: list[float | None], option: str = "--margin") -> str:
     pred = predicate_name(predicate)
-    if pred not in MARGINLESS:
+    if pred in MARGINLESS:
+        given = [m for m in margins_m if m is not None]
+        if given:
+            shown = ",".join(f"{m * 1000:g}" for m in given)
+            raise ExperimentError(f"--predicate {predicate} takes no margin (the contact monitor rejects any contact); got {option} {shown}")
+    else:
         for m in margins_m:
             _margin(m, option)
     if any(f is not None for f in floors_m):
@@ -129,7 +152,7 @@ def fallback(settings: Settings, predicate: str, margin_m: float | None, fallbac
              barrier_iterations: int = 3) -> Plan:
     """Plan one arm per fallback at a fixed predicate and margin, plus the unfiltered arm."""
     settings.validate()
-    pred = _check_filter(predicate, [margin_m] if pred_needs_margin(predicate) else [], [floor_m])
+    pred = _check_filter(predicate, [margin_m], [floor_m])
     if not (math.isfinite(alpha) and 0 < alpha <= 1):
         raise ExperimentError(f"--alpha must lie in (0, 1], got {alpha!r}")
     if isinstance(barrier_iterations, bool) or not isinstance(barrier_iterations, int) or not 1 <= barrier_iterations <= 20:
