@@ -19,10 +19,7 @@ from rich.table import Table
 from rich.text import Text
 
 from ..errors import TwotermError
-from ..policies.base import PolicyError
 from ..report.tables import TableData
-from ..workcells.env import SimulationError
-from ..workcells.spec import WorkcellError
 
 err = Console(stderr=True)
 # Tables go to stdout; when it is a pipe or file, do not squeeze them into 80 columns.
@@ -30,7 +27,7 @@ out = Console(width=None if sys.stdout.isatty() else 200)
 
 #: What a command reports as a one-line error with exit code 2. The last three
 #: are listed until their classes derive from TwotermError's subclasses.
-EXPECTED_ERRORS = (TwotermError, WorkcellError, PolicyError, SimulationError)
+EXPECTED_ERRORS = (TwotermError,)
 
 DbOption = Annotated[
     Optional[str],

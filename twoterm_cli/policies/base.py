@@ -15,8 +15,10 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from ..errors import PolicyFailure
 
-class PolicyError(ValueError):
+
+class PolicyError(PolicyFailure):
     """A policy name or its options are invalid, or the policy cannot be loaded."""
 
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import SimulationFailure
 from ..control import CONTROL_FREQ
 from ..geometry import MujocoGeometry
 from .builders import MIDPOINT_RADIUS_M, module_body, payload_object, place_marker, welded_bar
@@ -26,7 +27,7 @@ TABLE_SIZE = (1.0, 1.2, 0.05)
 TABLE_OFFSET = (0.0, 0.0, 0.8)
 
 
-class SimulationError(RuntimeError):
+class SimulationError(SimulationFailure):
     """The physics became invalid (NaN or unstable); the episode cannot go on."""
 
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..errors import InputError
 from .._resources import workcells_dir
 from .payloads import PAYLOAD_KINDS
 
@@ -38,7 +39,7 @@ LIMITS = {"separation_mm": 400.0, "busbar_mm": 100.0, "height_mm": 400.0, "place
 MAX_FILE_BYTES = 1 << 20
 
 
-class WorkcellError(ValueError):
+class WorkcellError(InputError):
     """A workcell file is missing, unreadable or invalid; the message names the file and field."""
 
 
