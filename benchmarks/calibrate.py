@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from twoterm_cli.executor import EpisodeTask, LocalExecutor, default_workers
+from twoterm_cli.executor import LocalExecutor, SeedTask, default_workers
 from twoterm_cli.experiments import Settings, reach
 from twoterm_cli.stats import wilson
 
@@ -34,7 +34,7 @@ def main() -> None:
         (arm,) = reach(Settings(workcells=(name,), policy=args.policy, episodes=args.episodes, workers=args.workers)).arms
         policy, name = arm.policy, arm.workcell
         t0 = time.perf_counter()
-        recs = [r.record for _, r in ex.run(EpisodeTask(arm, s) for s in range(args.episodes))]
+        recs = [r.record for _, _, r in ex.run(SeedTask(s, (arm,)) for s in range(args.episodes))]
         dt = time.perf_counter() - t0
         ok = [r for r in recs if r.status == "ok"]
         tight = np.array([r.tightest_clearance_m for r in ok]) * 1000

@@ -71,6 +71,16 @@ class ArmConfig:
         """Return the stable SHA-256 of the identity's canonical JSON, hex."""
         return digest(self.identity())
 
+    def trunk_key(self) -> tuple:
+        """Return what decides this arm's unfiltered episode: arms with equal keys share a trunk.
+
+        Everything but the filter (predicate, margins, fallback, horizon,
+        forecast gain, sensing noise) and offline occupancy.
+        """
+        policy_opts = tuple(sorted((k, v) for k, v in self.extra.items() if k != "occupancy"))
+        return (self.workcell_digest or self.workcell, canonical_json(self.workcell_spec), self.policy_digest or self.policy,
+                self.max_steps, self.backend, self.sim_version, policy_opts)
+
     @property
     def workcell_digest(self) -> str:
         """Return the digest of the resolved workcell content ('' when unknown, as in old databases)."""

@@ -1,9 +1,11 @@
-"""The executor seam: submit (arm, seed) episodes, receive records.
+"""The executor seam: submit seed tasks (a seed and the arms that share it), receive records.
 
-Episodes are independent given (arm, seed), so a pool of worker processes,
-each owning its simulators, runs them; the caller (the store's single
-writer) receives finished records as they complete. A Ray or other
-multi-machine executor only has to offer the same ``run``.
+Episodes are independent given (arm, seed), and arms of one command share
+seeds, so the unit of work is one seed with all its arms that share an
+unfiltered episode (:class:`SeedTask`). A pool of worker processes, each
+owning its simulators, runs them; the caller (the store's single writer)
+receives finished records as they complete. A Ray or other multi-machine
+executor only has to offer the same ``run``.
 """
 
 from __future__ import annotations
@@ -25,13 +27,35 @@ from .episodes import EpisodeResult, run_episode
 
 
 @dataclass(frozen=True)
-class EpisodeTask:
-    """One episode to run: the arm (which holds everything that decides the episode) and its seed."""
+class SeedTask:
+    """One seed of a group of arms that share their unfiltered episode; the unit of work.
 
-    arm: ArmConfig
+    The arms hold everything that decides their episodes; they must agree on
+    :meth:`ArmConfig.trunk_key` (workcell, policy, step cap, backend). With
+    ``share`` the unfiltered prefix is simulated once and each filtered arm
+    branches at its first rejection (:mod:`twoterm_cli.sharing`); without it,
+    or where branching cannot be exact, every arm runs from scratch. Both give
+    the same records.
+    """
+
     seed: int
+    arms: tuple[ArmConfig, ...]
     policy_options: tuple = ()
-    occupancy: tuple = ()  # (predicate, margin_m) pairs evaluated offline at every step
+    share: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.arms:
+            raise ValueError("a seed task needs at least one arm")
+        if len({a.trunk_key() for a in self.arms}) != 1:
+            raise ValueError("the arms of one seed task must share workcell, policy, step cap and backend")
+
+
+def group_by_trunk(arms: Iterable[ArmConfig]) -> list[list[ArmConfig]]:
+    """Return the arms grouped by the unfiltered episode they share, in first-seen order."""
+    groups: dict[tuple, list[ArmConfig]] = {}
+    for a in arms:
+        groups.setdefault(a.trunk_key(), []).append(a)
+    return list(groups.values())
 
 
 class WorkerState:
@@ -41,13 +65,15 @@ class WorkerState:
         self.workcells: dict = {}
         self.policies: dict = {}
 
-    def run(self, task: EpisodeTask) -> EpisodeResult:
+    def run(self, task: SeedTask) -> list[tuple[ArmConfig, EpisodeResult]]:
+        """Return each arm's episode at the task's seed."""
         from .policies.base import make_policy
         from .runner import make_filter, make_noise
+        from .sharing import ArmRun, can_share, run_shared
         from .workcells.env import Workcell
         from .workcells.spec import WorkcellSpec, load
 
-        arm = task.arm
+        arm = task.arms[0]
         opts = dict(task.policy_options)
         pkey = (arm.policy, task.policy_options)
         if pkey not in self.policies:
@@ -58,16 +84,26 @@ class WorkerState:
         if wkey not in self.workcells:
             spec = WorkcellSpec.from_data(arm.workcell_spec) if arm.workcell_spec else load(arm.workcell)
             self.workcells[wkey] = Workcell(spec, camera=policy.needs_image)
-        occ = None
-        if task.occupancy:
-            from .control import FORECAST_GAIN_M
-            from .episodes import Occupancy
-            from .runner import make_predicate
+        wc, instruction = self.workcells[wkey], opts.get("instruction")
+        if task.share and len(task.arms) > 1 and can_share(policy):
+            runs = [ArmRun(a.config_hash, make_filter(a), make_noise(a), _occupancy(a)) for a in task.arms]
+            shared = run_shared(wc, policy, task.seed, runs, instruction=instruction, max_steps=arm.max_steps)
+            return [(a, shared[a.config_hash]) for a in task.arms]
+        return [(a, run_episode(wc, policy, task.seed, make_filter(a), make_noise(a), instruction=instruction,
+                                max_steps=a.max_steps, occupancy=_occupancy(a))) for a in task.arms]
 
-            preds = {(p, m): make_predicate(ArmConfig(arm.workcell, arm.policy, p, m)) for p, m in task.occupancy}
-            occ = Occupancy(preds, arm.horizon, FORECAST_GAIN_M if arm.forecast_gain is None else arm.forecast_gain)
-        return run_episode(self.workcells[wkey], policy, task.seed, make_filter(arm), make_noise(arm),
-                           instruction=opts.get("instruction"), max_steps=arm.max_steps, occupancy=occ)
+
+def _occupancy(arm: ArmConfig):
+    """Return the offline occupancy evaluator an (unfiltered) arm asks for in ``extra['occupancy']``, or None."""
+    pairs = arm.extra.get("occupancy")
+    if not pairs:
+        return None
+    from .control import FORECAST_GAIN_M
+    from .episodes import Occupancy
+    from .runner import make_predicate
+
+    preds = {(p, m): make_predicate(ArmConfig(arm.workcell, arm.policy, p, m)) for p, m in pairs}
+    return Occupancy(preds, arm.horizon, FORECAST_GAIN_M if arm.forecast_gain is None else arm.forecast_gain)
 
 
 _STATE: WorkerState | None = None
@@ -120,7 +156,7 @@ def worker_init(parent: int | None = None) -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
-def run_task_in_worker(task: EpisodeTask) -> EpisodeResult:
+def run_task_in_worker(task: SeedTask) -> list[tuple[ArmConfig, EpisodeResult]]:
     """Run one task in a worker process initialised by :func:`worker_init`."""
     return _STATE.run(task)
 
@@ -141,8 +177,8 @@ class LocalExecutor:
             raise ValueError(f"workers must be >= 1, got {workers!r}")
         self.workers = workers
 
-    def run(self, tasks: Iterable[EpisodeTask]) -> Iterator[tuple[EpisodeTask, EpisodeResult]]:
-        """Yield (task, result) as episodes finish (any order with several workers).
+    def run(self, tasks: Iterable[SeedTask]) -> Iterator[tuple[SeedTask, ArmConfig, EpisodeResult]]:
+        """Yield (task, arm, result) as seed tasks finish (any order with several workers).
 
         Raises WorkerDied if a worker process dies; closing the generator
         (or Ctrl-C in the caller) stops the workers.
@@ -153,7 +189,8 @@ class LocalExecutor:
         if self.workers == 1 or len(tasks) == 1:
             state = WorkerState()
             for t in tasks:
-                yield t, state.run(t)
+                for arm, res in state.run(t):
+                    yield t, arm, res
             return
         # fork: workers start fast and the parent holds no simulator to inherit.
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
@@ -161,7 +198,8 @@ class LocalExecutor:
         try:
             futures = {pool.submit(run_task_in_worker, t): t for t in tasks}
             for fut in as_completed(futures):
-                yield futures[fut], fut.result()
+                for arm, res in fut.result():
+                    yield futures[fut], arm, res
         except BrokenProcessPool:
             raise WorkerDied("a worker process died") from None
         finally:

@@ -22,17 +22,16 @@ from .common import ExperimentError, Progress, RunResult, Settings, run_arms
 
 @dataclass(frozen=True)
 class Plan:
-    """What a command will run: its name, its arms, and any offline occupancy predicates."""
+    """What a command will run: its name and its arms on the settings' seeds."""
 
     command: str
     arms: list[ArmConfig]
     settings: Settings
-    occupancy: tuple = ()
 
 
 def run_plan(store: Store, plan: Plan, argv: list[str] = (), progress: Progress | None = None) -> RunResult:
     """Run a plan, skipping (arm, seed) pairs already stored ok; return the run."""
-    return run_arms(store, plan.command, list(argv), plan.arms, plan.settings, progress, occupancy=plan.occupancy)
+    return run_arms(store, plan.command, list(argv), plan.arms, plan.settings, progress)
 
 #: Predicates the occupancy experiment evaluates offline (the paper's "Excess-region occupancy").
 OCCUPANCY_PREDICATES = ("conjunctive", "single_terminal", "two_site", "midpoint", "gap_box")
@@ -124,7 +123,7 @@ def occupancy(settings: Settings, margins_m: list[float]) -> Plan:
         _margin(m, "--margins")
     occ = tuple((p, float(m)) for p in OCCUPANCY_PREDICATES for m in margins_m)
     arms = [_arm(settings, w, extra={"occupancy": [list(x) for x in occ]}) for w in settings.specs()]
-    return Plan("occupancy", arms, settings, occ)
+    return Plan("occupancy", arms, settings)
 
 
 def frontier(settings: Settings, predicate: str, margins_m: list[float], floors_m: list[float | None] = (None,),

@@ -8,7 +8,7 @@ from typing import Protocol
 
 from ..arms import ArmConfig
 from ..errors import InputError, TwotermError
-from ..executor import EpisodeTask, LocalExecutor, WorkerDied, default_workers
+from ..executor import LocalExecutor, SeedTask, WorkerDied, default_workers, group_by_trunk
 from ..store import Store, StoreError
 from ..workcells.spec import WorkcellSpec, load
 
@@ -44,6 +44,7 @@ class Settings:
     max_steps: int | None = None
     policy_options: tuple = ()  # (key, value) pairs handed to the policy factory
     backend: str = "robosuite"  # the stepping path
+    share: bool = True  # simulate each seed's unfiltered prefix once and branch the filtered arms (same results)
 
     def validate(self) -> None:
         """Raise ExperimentError (or WorkcellError) for any bad value, before anything is opened."""
@@ -127,8 +128,23 @@ class RunResult:
     skipped: int = 0
 
 
+def plan_tasks(arms: list[ArmConfig], done: dict[str, set[int]], settings: Settings) -> list[SeedTask]:
+    """Return the seed tasks for every (arm, seed) not in ``done`` (config hash -> stored seeds).
+
+    Arms that share an unfiltered episode go in one task per seed, so the
+    trunk is simulated once for all of them.
+    """
+    tasks = []
+    for group in group_by_trunk(arms):
+        for s in settings.seeds:
+            todo = tuple(a for a in group if s not in done.get(a.config_hash, ()))
+            if todo:
+                tasks.append(SeedTask(s, todo, settings.policy_options, settings.share))
+    return tasks
+
+
 def run_arms(store: Store, command: str, argv: list[str], arms: list[ArmConfig], settings: Settings,
-             progress: Progress | None = None, occupancy: tuple = ()) -> RunResult:
+             progress: Progress | None = None) -> RunResult:
     """Run every (arm, seed) not yet stored ok and record each as it finishes; return the run.
 
     Resuming is implicit: seeds already stored with status ok are skipped, so
@@ -137,25 +153,22 @@ def run_arms(store: Store, command: str, argv: list[str], arms: list[ArmConfig],
     run_id = store.start_run(command, argv)
     ids = [(store.arm_id(a), a) for a in arms]
     arm_of = {a.config_hash: i for i, a in ids}
-    tasks: list[EpisodeTask] = []
-    total = 0
-    for arm_id, arm in ids:
-        done = store.done_seeds(arm_id)
-        total += len(settings.seeds)
-        tasks += [EpisodeTask(arm, s, settings.policy_options, occupancy) for s in settings.seeds if s not in done]
+    done = {a.config_hash: store.done_seeds(i) for i, a in ids}
+    tasks = plan_tasks(arms, done, settings)
+    total = len(arms) * len(settings.seeds)
     if progress:
-        progress.begin(total, total - len(tasks))
+        progress.begin(total, total - sum(len(t.arms) for t in tasks))
     added = errors = skipped = 0
     status = "failed"
     try:
-        for task, res in LocalExecutor(settings.workers).run(tasks):
-            if store.record(run_id, arm_of[task.arm.config_hash], res.record):
+        for _task, arm, res in LocalExecutor(settings.workers).run(tasks):
+            if store.record(run_id, arm_of[arm.config_hash], res.record):
                 added += 1
                 errors += res.record.status != "ok"
             else:
                 skipped += 1
             if progress:
-                progress.episode(task.arm)
+                progress.episode(arm)
         status = "finished"
     except WorkerDied:
         status = "interrupted"
