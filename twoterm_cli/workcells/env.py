@@ -247,14 +247,29 @@ class Observation:
 
 
 class Workcell:
-    """A workcell simulation: reset(seed), step(action), observation, success, geometry, state."""
+    """A workcell simulation: reset(seed), step(action), observation, success, geometry, state.
 
-    def __init__(self, spec: WorkcellSpec, camera: bool = False):
+    ``backend`` chooses how a control step is computed: ``"robosuite"`` calls
+    ``env.step``; ``"lean"`` runs the same OSC_POSE and gripper control law on
+    the same MjData through :class:`~.lean.LeanStepper`, without robosuite's
+    per-substep bookkeeping (state only: no camera). robosuite builds and
+    resets the scene either way.
+    """
+
+    BACKENDS = ("robosuite", "lean")
+
+    def __init__(self, spec: WorkcellSpec, camera: bool = False, backend: str = "robosuite"):
+        if backend not in self.BACKENDS:
+            raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(self.BACKENDS)}")
+        if backend == "lean" and camera:
+            raise ValueError("the lean backend is state-only; a policy that needs images runs on backend 'robosuite'")
         self.spec = spec
         self.camera = camera
+        self.backend = backend
         self.env = env_class()(spec, camera=camera)
         self.sim = self.env.sim
         self._geometry: MujocoGeometry | None = None
+        self.lean = None  # the LeanStepper of the current episode (backend "lean"), built at reset
         self.t = 0
 
     @property
@@ -265,6 +280,10 @@ class Workcell:
         """Reset to the start of an episode; per-episode scene variation comes from ``layout_rng``."""
         self.env._episode_rng = layout_rng
         self._last_obs = self.env.reset()
+        if self.backend == "lean":
+            from .lean import LeanStepper
+
+            self.lean = LeanStepper(self.env)
         self.t = 0
         m, d = self.sim.model._model, self.sim.data._data
         self._geometry = MujocoGeometry(m, d, self.env.payload_geoms, self.env.terminal_geoms, self.env.midpoint_geoms,
@@ -273,7 +292,10 @@ class Workcell:
 
     def step(self, action: np.ndarray) -> Observation:
         """Apply one control step (20 Hz) and return the new observation; raise SimulationError if physics failed."""
-        self._last_obs, _, _, _ = self.env.step(np.asarray(action, dtype=float))
+        if self.lean is not None:
+            self.lean.step(np.asarray(action, dtype=float))
+        else:
+            self._last_obs, _, _, _ = self.env.step(np.asarray(action, dtype=float))
         self.t += 1
         d = self.sim.data._data
         if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
@@ -285,6 +307,8 @@ class Workcell:
 
     def observation(self) -> Observation:
         o, e = self._last_obs, self.env
+        if self.lean is not None:
+            o = self.lean.observations()  # the same proprioceptive observables, read from the MjData
         place = np.array([e.table_offset[0] + self.spec.place_m[0], e.table_offset[1] + self.spec.place_m[1], e.table_offset[2]])
         image = None
         if self.camera:
