@@ -1,12 +1,15 @@
-"""Control steps per second: raw robosuite env.step vs the unfiltered and filtered episode loops.
+"""Control steps per second: raw robosuite env.step vs the lean stepper, and the unfiltered and filtered episode loops.
 
-    python benchmarks/step_rate.py [--steps 600]
+    python benchmarks/step_rate.py [--steps 600] [--rounds 3]
 
-All three run the same robot, controller and workcell (frontier bench) in
-one process, one after another: (1) raw ``env.step`` with the scripted
-policy's actions replayed from a recorded run, (2) the unfiltered episode
-loop (policy + per-step true-geometry scoring), (3) the filtered loop
-(composite 20/5 mm + retreat). Prints steps/s and the ratios.
+All run the same robot, controller and workcell (frontier bench) in one
+process: (1) raw ``env.step`` and (2) the lean stepper (``LeanStepper.step``,
+backend "lean"), both replaying the scripted policy's actions recorded in one
+run, timed alternately episode by episode (``--rounds`` passes over the
+actions) so that load from other processes falls on both alike; (3) the
+unfiltered episode loop (policy + per-step true-geometry scoring) and (4) the
+filtered loop (composite 20/5 mm + retreat), each on both backends. Prints
+steps/s and the ratios.
 """
 
 from __future__ import annotations
@@ -14,12 +17,14 @@ from __future__ import annotations
 import argparse
 import time
 
+import numpy as np
 
 from twoterm_cli.arms import ArmConfig
 from twoterm_cli.episodes import episode_rng, run_episode
 from twoterm_cli.policies.base import make_policy
 from twoterm_cli.runner import make_filter
 from twoterm_cli.workcells.env import Workcell
+from twoterm_cli.workcells.lean import LeanStepper
 from twoterm_cli.workcells.spec import load
 
 
@@ -32,40 +37,62 @@ def _loop_rate(wc, pol, filt, steps: int) -> tuple[float, int]:
     return done / (time.perf_counter() - t0), done
 
 
+def _raw_rates(wc, episodes: list[tuple[int, list]], rounds: int) -> tuple[float, float]:
+    """Return (robosuite, lean) raw control steps/s, timing the two alternately, one episode at a time."""
+    env = wc.env
+    spent = {"robosuite": 0.0, "lean": 0.0}
+    n = 0
+    for _ in range(rounds):
+        for seed, actions in episodes:
+            for backend in spent:
+                wc.reset(seed, episode_rng(seed, 1))
+                step = LeanStepper(env).step if backend == "lean" else env.step
+                t0 = time.perf_counter()
+                for a in actions:
+                    step(a)
+                spent[backend] += time.perf_counter() - t0
+            n += len(actions)
+    return n / spent["robosuite"], n / spent["lean"]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=600)
+    ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
     wc = Workcell(load("frontier_bench"))
     pol = make_policy("scripted")
     # Record actions once so raw stepping replays a realistic trajectory.
-    actions = []
-    seed = 0
-    while len(actions) < args.steps:
+    episodes, total, seed = [], 0, 0
+    while total < args.steps:
         obs = wc.reset(seed, episode_rng(seed, 1))
         pol.reset(seed, "")
+        actions = []
         for _ in range(300):
             a = pol.act(obs)
             actions.append(a)
             obs = wc.step(a)
-            if wc.success() or len(actions) >= args.steps:
+            if wc.success() or total + len(actions) >= args.steps:
                 break
+        episodes.append((seed, actions))
+        total += len(actions)
         seed += 1
     run_episode(wc, pol, 0, max_steps=20)  # warm caches
-    env = wc.env
-    env.reset()
-    t0 = time.perf_counter()
-    for i, a in enumerate(actions):
-        if i % 300 == 0:
-            env.reset()
-        env.step(a)
-    raw = len(actions) / (time.perf_counter() - t0)
+    wc.reset(0, episode_rng(0, 1))
+    LeanStepper(wc.env).step(np.zeros(7))  # compile (or load) the lean kernels
+    raw, lean = _raw_rates(wc, episodes, args.rounds)
     unf, n1 = _loop_rate(wc, pol, None, args.steps)
     filt = make_filter(ArmConfig("frontier_bench", "scripted", "composite", 0.02, 0.005, "retreat"))
     fil, n2 = _loop_rate(wc, pol, filt, args.steps)
-    print(f"raw robosuite env.step:        {raw:7.1f} steps/s ({len(actions)} steps)")
+    wl = Workcell(load("frontier_bench"), backend="lean")
+    unf_l, n3 = _loop_rate(wl, pol, None, args.steps)
+    fil_l, n4 = _loop_rate(wl, pol, filt, args.steps)
+    print(f"raw robosuite env.step:        {raw:7.1f} steps/s ({total * args.rounds} steps, alternating with lean)")
+    print(f"raw lean step:                 {lean:7.1f} steps/s ({total * args.rounds} steps)  {lean / raw:.2f}x robosuite (target >= 2.5)")
     print(f"unfiltered episode loop:       {unf:7.1f} steps/s ({n1} steps)  {unf / raw:.3f}x raw (target >= 0.9)")
     print(f"filtered loop (composite+ret): {fil:7.1f} steps/s ({n2} steps)  {fil / unf:.3f}x unfiltered (target >= 0.85)")
+    print(f"lean unfiltered loop:          {unf_l:7.1f} steps/s ({n3} steps)  {unf_l / unf:.2f}x robosuite loop")
+    print(f"lean filtered loop:            {fil_l:7.1f} steps/s ({n4} steps)  {fil_l / fil:.2f}x robosuite loop")
 
 
 if __name__ == "__main__":

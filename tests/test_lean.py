@@ -1,0 +1,145 @@
+"""Real physics: the lean control path follows robosuite's env.step on the same model, and its state round-trips."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from twoterm_cli.episodes import episode_rng, run_episode
+from twoterm_cli.policies.base import make_policy
+from twoterm_cli.workcells.env import Workcell
+from twoterm_cli.workcells.lean import LeanStepper, LeanUnsupported
+from twoterm_cli.workcells.spec import load
+
+SEEDS = range(8)
+STEPS = 100
+TOL_RAD = 1e-6
+
+
+@pytest.fixture(scope="module")
+def cells():
+    spec = load("frontier_bench")
+    wcs = {b: Workcell(spec, backend=b) for b in Workcell.BACKENDS}
+    yield wcs
+    for wc in wcs.values():
+        wc.close()
+
+
+def _rollout(wc, seed, steps):
+    """Run the scripted policy closed-loop; return actions, qpos per step, observations and clearances."""
+    pol = make_policy("scripted")
+    obs = wc.reset(seed, episode_rng(seed, 1))
+    pol.reset(seed, "")
+    d = wc.sim.data._data
+    out = {"action": [], "qpos": [], "eef_pos": [obs.eef_pos], "eef_quat": [obs.eef_quat], "gripper": [obs.gripper_qpos],
+           "payload": [obs.payload_pos], "clear": [], "success": []}
+    for _ in range(steps):
+        a = pol.act(obs)
+        obs = wc.step(a)
+        out["action"].append(a)
+        out["qpos"].append(d.qpos.copy())
+        out["eef_pos"].append(obs.eef_pos)
+        out["eef_quat"].append(obs.eef_quat)
+        out["gripper"].append(obs.gripper_qpos)
+        out["payload"].append(obs.payload_pos)
+        out["clear"].append(wc.geometry.true_terminal_clearances().copy())
+        out["success"].append(wc.success())
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def test_lean_follows_robosuite_for_100_steps_on_8_seeds(cells):
+    # The closed-loop scripted policy on each backend: every joint (arm, fingers,
+    # the payload's free joint) within 1e-6 at every one of the first 100 control
+    # steps, and what the policy, the scoring and the geometry read agrees too.
+    arm = cells["lean"].env.robots[0]._ref_joint_pos_indexes
+    for seed in SEEDS:
+        ref, lean = _rollout(cells["robosuite"], seed, STEPS), _rollout(cells["lean"], seed, STEPS)
+        err = np.abs(lean["qpos"] - ref["qpos"])
+        worst = err.max(axis=0)
+        assert worst.max() < TOL_RAD, f"seed {seed}: joint error {worst} (arm joints {arm})"
+        np.testing.assert_allclose(lean["action"], ref["action"], rtol=0, atol=1e-6)
+        for key in ("eef_pos", "eef_quat", "gripper", "payload"):
+            np.testing.assert_allclose(lean[key], ref[key], rtol=0, atol=1e-6, err_msg=f"seed {seed}: {key}")
+        # mj_geomDistance converges to about a micrometre (MuJoCo's ccd_tolerance),
+        # so poses 1e-14 apart can give clearances ~1.5e-6 m apart.
+        np.testing.assert_allclose(lean["clear"], ref["clear"], rtol=0, atol=1e-5, err_msg=f"seed {seed}: clearance")
+        np.testing.assert_array_equal(lean["success"], ref["success"])
+
+
+def test_lean_reset_observation_equals_robosuite(cells):
+    wc = cells["lean"]
+    obs = wc.reset(3, episode_rng(3, 1))
+    o = wc.env._get_observations()
+    np.testing.assert_array_equal(obs.eef_pos, o["robot0_eef_pos"])
+    np.testing.assert_array_equal(obs.eef_quat, o["robot0_eef_quat"])
+    np.testing.assert_array_equal(obs.gripper_qpos, o["robot0_gripper_qpos"])
+
+
+def test_lean_episode_scores_like_robosuite(cells):
+    # A whole unfiltered episode through the ordinary loop: success (robosuite's
+    # _check_success and _check_grasp on the lean state), hazard and length agree.
+    recs = {b: run_episode(wc, make_policy("scripted"), 1).record for b, wc in cells.items()}
+    r, q = recs["robosuite"], recs["lean"]
+    assert r.status == q.status == "ok"
+    assert r.success and q.success and r.steps == q.steps
+    assert r.hazard(0.020) == q.hazard(0.020)
+    np.testing.assert_allclose(q.true_clearance, r.true_clearance, rtol=0, atol=1e-5)
+
+
+def test_lean_state_round_trip_repeats_exactly(cells):
+    # Snapshot = MuJoCo integration state + the stepper's plain-data state;
+    # restoring it and replaying the same actions repeats the steps bit for bit.
+    wc, pol = cells["lean"], make_policy("scripted")
+    obs = wc.reset(4, episode_rng(4, 1))
+    pol.reset(4, "")
+    for _ in range(40):  # past the grasp: the gripper's integrated action is non-trivial
+        obs = wc.step(pol.act(obs))
+    m, d = wc.sim.model._model, wc.sim.data._data
+    sim_state, ctrl_state = wc.get_state(), wc.lean.get_state()
+    actions = [pol.act(obs) for _ in range(15)]
+
+    def run():
+        out = []
+        for a in actions:
+            wc.step(a)
+            out.append(d.qpos.copy())
+        return np.array(out), wc.lean.get_state()
+
+    first, end1 = run()
+    mujoco.mj_setState(m, d, sim_state, mujoco.mjtState.mjSTATE_INTEGRATION)
+    mujoco.mj_forward(m, d)
+    wc.lean.set_state(ctrl_state)
+    second, end2 = run()
+    np.testing.assert_array_equal(first, second)
+    for k in ("goal_pos", "goal_ori", "gripper_action", "gripper_goal"):
+        np.testing.assert_array_equal(end1[k], end2[k])
+    assert not np.shares_memory(ctrl_state["goal_pos"], wc.lean.get_state()["goal_pos"])
+
+
+def test_lean_first_substep_uses_the_controller_state_read_at_reset(cells):
+    # robosuite's controller, built at reset, holds the robot state it read then
+    # and uses it on the first substep; the stepper keeps it for that substep.
+    wc = cells["lean"]
+    wc.reset(0, episode_rng(0, 1))
+    assert wc.lean.get_state()["cached"] is not None
+    wc.step(np.zeros(7))
+    assert wc.lean.get_state()["cached"] is None
+
+
+def test_backend_arguments_are_checked():
+    spec = load("frontier_bench")
+    with pytest.raises(ValueError, match="unknown backend"):
+        Workcell(spec, backend="fast")
+    with pytest.raises(ValueError, match="state-only"):
+        Workcell(spec, camera=True, backend="lean")
+
+
+def test_lean_refuses_controller_configurations_it_does_not_implement(cells):
+    env = cells["robosuite"].env
+    env.reset()
+    arm = env.robots[0].composite_controller.part_controllers["right"]
+    arm.impedance_mode = "variable"
+    try:
+        with pytest.raises(LeanUnsupported, match="impedance_mode"):
+            LeanStepper(env)
+    finally:
+        arm.impedance_mode = "fixed"
