@@ -143,3 +143,55 @@ def test_lean_refuses_controller_configurations_it_does_not_implement(cells):
             LeanStepper(env)
     finally:
         arm.impedance_mode = "fixed"
+
+
+def _robosuite_osc(J, vel, M, q, qd, bias, ref_pos, ref_mat, org_pos, org_mat, goal_pos, goal_ori, kp, kd, q0):
+    """OperationalSpaceController.run_controller's arithmetic, with robosuite's own helpers (fixed base)."""
+    from robosuite.utils.control_utils import nullspace_torques, opspace_matrices, orientation_error
+
+    ori_error = orientation_error(org_mat @ goal_ori, ref_mat)
+    force = (org_pos + org_mat @ goal_pos - ref_pos) * kp[:3] + (-vel[:3]) * kd[:3]
+    torque = ori_error * kp[3:] + (-vel[3:]) * kd[3:]
+    _, lam_pos, lam_ori, null = opspace_matrices(M, J, J[:3].copy(), J[3:].copy())
+    tau = J.T @ np.concatenate([lam_pos @ force, lam_ori @ torque]) + bias
+    return tau + nullspace_torques(M, null, q0, q, qd)
+
+
+def test_osc_kernel_equals_robosuite_arithmetic_on_random_states():
+    from scipy.spatial.transform import Rotation
+
+    from twoterm_cli.workcells.lean import _osc_core
+
+    rng = np.random.default_rng(7)
+    n = 7
+    for _ in range(50):
+        A = rng.normal(size=(n, n))
+        M = 0.05 * A @ A.T + np.diag(rng.uniform(0.02, 1.0, n))  # Panda-like joint-space inertia, kg m^2
+        J = rng.normal(scale=0.5, size=(6, n))
+        vel, q, qd, q0, bias = rng.normal(size=6), rng.normal(size=n), rng.normal(size=n), rng.normal(size=n), rng.normal(size=n)
+        ref_pos, org_pos, goal_pos = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+        ref_mat, org_mat, goal_ori = (Rotation.random(random_state=rng.integers(1 << 30)).as_matrix() for _ in range(3))
+        kp, kd = np.full(6, 150.0), np.full(6, 2 * np.sqrt(150.0))
+        prm = np.zeros((5, n))
+        prm[0, :6], prm[1, :6], prm[2], prm[3], prm[4] = kp, kd, q0, -1e12, 1e12
+        out = np.zeros(n)
+        goal = np.concatenate([goal_pos, goal_ori.ravel()])
+        _osc_core(J, vel, M, q, qd, bias, ref_pos, ref_mat.ravel(), org_pos, org_mat.ravel(), goal, prm, out)
+        ref = _robosuite_osc(J, vel, M, q, qd, bias, ref_pos, ref_mat, org_pos, org_mat, goal_pos, goal_ori, kp, kd, q0)
+        np.testing.assert_allclose(out, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+        # Torques are clipped to the actuator range.
+        prm[3], prm[4] = -1.0, 1.0
+        _osc_core(J, vel, M, q, qd, bias, ref_pos, ref_mat.ravel(), org_pos, org_mat.ravel(), goal, prm, out)
+        np.testing.assert_allclose(out, np.clip(ref, -1.0, 1.0), rtol=1e-9, atol=1e-9)
+
+
+def test_spd_inverse_is_the_inverse_and_falls_back_to_pinv_when_singular():
+    from twoterm_cli.workcells.lean import _spd_inverse
+
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(6, 6))
+    X = A @ A.T + 0.1 * np.eye(6)
+    np.testing.assert_allclose(_spd_inverse(X), np.linalg.inv(X), rtol=1e-10, atol=1e-12)
+    J = rng.normal(size=(6, 4))  # rank 4: the Jacobian of an arm at a singularity
+    S = J @ J.T
+    np.testing.assert_allclose(_spd_inverse(S), np.linalg.pinv(S), rtol=1e-8, atol=1e-10)

@@ -38,23 +38,57 @@ class LeanUnsupported(ValueError):
 
 
 @numba.njit(cache=True)
-def _inv_like_pinv(x: np.ndarray) -> np.ndarray:
-    # robosuite takes np.linalg.pinv of the (symmetric positive definite)
-    # inverse operational-space inertias. pinv equals the inverse unless a
-    # singular value is below 1e-15 of the largest; the LU inverse costs a
-    # fraction of the SVD, so take it and fall back to pinv when the inverse
-    # is not accurate (a near-singular Jacobian).
-    inv = np.linalg.inv(x)
-    r = np.dot(x, inv)
-    n = x.shape[0]
-    err = 0.0
+def _spd_inverse(a: np.ndarray) -> np.ndarray:
+    """Return the inverse of a small symmetric positive definite matrix (Cholesky), or pinv if it is not one.
+
+    robosuite inverts the arm's mass matrix with LU and takes np.linalg.pinv of
+    the inverse operational-space inertias. For these symmetric positive
+    definite matrices pinv equals the inverse unless a singular value is below
+    1e-15 of the largest; the Cholesky inverse costs a fraction of the SVD, so
+    take it, and fall back to pinv where it fails or is inaccurate (a
+    near-singular Jacobian), which keeps robosuite's behaviour there.
+    """
+    n = a.shape[0]
+    L = np.zeros((n, n))
+    ok = True
+    for j in range(n):
+        s = a[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not (s > 0.0):
+            ok = False
+            break
+        L[j, j] = np.sqrt(s)
+        for i in range(j + 1, n):
+            s = a[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / L[j, j]
+    if not ok:
+        return np.linalg.pinv(a)
+    Li = np.zeros((n, n))  # L^-1, lower triangular
+    for i in range(n):
+        Li[i, i] = 1.0 / L[i, i]
+        for j in range(i):
+            s = 0.0
+            for k in range(j, i):
+                s -= L[i, k] * Li[k, j]
+            Li[i, j] = s / L[i, i]
+    inv = np.empty((n, n))  # a^-1 = L^-T L^-1
+    for i in range(n):
+        for j in range(i, n):
+            s = 0.0
+            for k in range(j, n):
+                s += Li[k, i] * Li[k, j]
+            inv[i, j] = s
+            inv[j, i] = s
     for i in range(n):
         for j in range(n):
-            e = abs(r[i, j] - (1.0 if i == j else 0.0))
-            if e > err:
-                err = e
-    if not (err < 1e-9):
-        return np.linalg.pinv(x)
+            s = 0.0
+            for k in range(n):
+                s += a[i, k] * inv[k, j]
+            if not (abs(s - (1.0 if i == j else 0.0)) < 1e-9):
+                return np.linalg.pinv(a)
     return inv
 
 
@@ -65,76 +99,138 @@ def _osc_core(J, vel, M, jpos, jvel, bias, ref_pos, ref_mat, org_pos, org_mat, g
     ``J`` (6, n) is the end-effector site Jacobian over the arm's dofs (position
     rows then rotation), ``vel`` (6,) the site's linear and angular velocity,
     ``M`` (n, n) the arm block of the joint-space inertia, ``bias`` (n,) the
-    arm's ``qfrc_bias`` (gravity, Coriolis); ``goal`` (12,) the goal position
-    then rotation (row-major), both in the base frame; ``prm`` (5, n): kp
-    (row 0, first 6), kd (row 1, first 6), initial joints (row 2), torque low
-    (row 3), high (row 4).
+    arm's ``qfrc_bias`` (gravity, Coriolis); ``ref_pos`` (3,), ``ref_mat`` (9,)
+    the site's pose and ``org_pos``, ``org_mat`` the base frame's, in the world;
+    ``goal`` (12,) the goal position then rotation (row-major), in the base
+    frame; ``prm`` (5, n): kp (row 0, first 6), kd (row 1, first 6), initial
+    joints (row 2), torque low (row 3), high (row 4).
     """
     n = J.shape[1]
-    R0 = org_mat.reshape(3, 3)
-    Rd = np.dot(R0, goal[3:12].reshape(3, 3))
-    Rc = ref_mat.reshape(3, 3)
-    desired_pos = org_pos + np.dot(R0, goal[0:3])
-    # orientation_error(desired, current) = 0.5 * sum_i current[:, i] x desired[:, i]
-    ori_err = 0.5 * (np.cross(Rc[:, 0], Rd[:, 0]) + np.cross(Rc[:, 1], Rd[:, 1]) + np.cross(Rc[:, 2], Rd[:, 2]))
-    force = np.empty(3)
-    torque = np.empty(3)
+    # Desired pose in the world: origin + R0 goal_pos, R0 goal_ori.
+    Rd = np.empty((3, 3))
+    dpos = np.empty(3)
+    for i in range(3):
+        s = org_pos[i]
+        for k in range(3):
+            s += org_mat[3 * i + k] * goal[k]
+        dpos[i] = s
+        for j in range(3):
+            s = 0.0
+            for k in range(3):
+                s += org_mat[3 * i + k] * goal[3 + 3 * k + j]
+            Rd[i, j] = s
+    # orientation_error(desired, current) = 0.5 * sum_c current[:, c] x desired[:, c]
+    err = np.zeros(3)
+    for c in range(3):
+        x0, x1, x2 = ref_mat[c], ref_mat[3 + c], ref_mat[6 + c]
+        y0, y1, y2 = Rd[0, c], Rd[1, c], Rd[2, c]
+        err[0] += x1 * y2 - x2 * y1
+        err[1] += x2 * y0 - x0 * y2
+        err[2] += x0 * y1 - x1 * y0
+    # Desired force and torque; the base is welded to the world, so its site velocity is zero.
+    f = np.empty(6)
     for r in range(3):
-        # The base is welded to the world: its site velocity is zero.
-        force[r] = (desired_pos[r] - ref_pos[r]) * prm[0, r] + (-vel[r]) * prm[1, r]
-        torque[r] = ori_err[r] * prm[0, 3 + r] + (-vel[3 + r]) * prm[1, 3 + r]
-    Minv = np.linalg.inv(M)
-    Jp = J[0:3].copy()
-    Jo = J[3:6].copy()
-    lam_full = _inv_like_pinv(np.dot(np.dot(J, Minv), J.T))
-    lam_pos = _inv_like_pinv(np.dot(np.dot(Jp, Minv), Jp.T))
-    lam_ori = _inv_like_pinv(np.dot(np.dot(Jo, Minv), Jo.T))
-    Jbar = np.dot(np.dot(Minv, J.T), lam_full)
-    N = np.eye(n) - np.dot(Jbar, J)
-    wrench = np.empty(6)
-    wrench[0:3] = np.dot(lam_pos, force)
-    wrench[3:6] = np.dot(lam_ori, torque)
-    tau = np.dot(J.T, wrench)
+        f[r] = (dpos[r] - ref_pos[r]) * prm[0, r] + (-vel[r]) * prm[1, r]
+        f[3 + r] = (0.5 * err[r]) * prm[0, 3 + r] + (-vel[3 + r]) * prm[1, 3 + r]
+    Minv = _spd_inverse(M)
+    JM = np.zeros((6, n))  # J M^-1
+    for i in range(6):
+        for j in range(n):
+            s = 0.0
+            for k in range(n):
+                s += J[i, k] * Minv[k, j]
+            JM[i, j] = s
+    Lfi = np.empty((6, 6))  # J M^-1 J^T; its diagonal 3x3 blocks are Jp M^-1 Jp^T and Jo M^-1 Jo^T
+    for i in range(6):
+        for j in range(6):
+            s = 0.0
+            for k in range(n):
+                s += JM[i, k] * J[j, k]
+            Lfi[i, j] = s
+    lam_full = _spd_inverse(Lfi)
+    lam_pos = _spd_inverse(Lfi[0:3, 0:3].copy())
+    lam_ori = _spd_inverse(Lfi[3:6, 3:6].copy())
+    # Decoupled wrench, then its joint torques J^T w.
+    w = np.empty(6)
+    for i in range(3):
+        sp = 0.0
+        so = 0.0
+        for k in range(3):
+            sp += lam_pos[i, k] * f[k]
+            so += lam_ori[i, k] * f[3 + k]
+        w[i] = sp
+        w[3 + i] = so
+    # Nullspace: N = I - Jbar J with Jbar = M^-1 J^T lam_full = (J M^-1)^T lam_full;
+    # torques N^T M (kp (q0 - q) - kv qd).
+    Jbar = np.zeros((n, 6))
+    for i in range(n):
+        for j in range(6):
+            s = 0.0
+            for k in range(6):
+                s += JM[k, i] * lam_full[k, j]
+            Jbar[i, j] = s
     kv = np.sqrt(NULLSPACE_KP) * 2.0
-    tau_null = np.dot(N.T, np.dot(M, NULLSPACE_KP * (prm[2] - jpos) - kv * jvel))
+    e = np.empty(n)
     for k in range(n):
-        t = tau[k] + bias[k] + tau_null[k]
-        lo = prm[3, k]
-        hi = prm[4, k]
-        out[k] = lo if t < lo else (hi if t > hi else t)
+        e[k] = NULLSPACE_KP * (prm[2, k] - jpos[k]) - kv * jvel[k]
+    pose = np.zeros(n)
+    for i in range(n):
+        s = 0.0
+        for k in range(n):
+            s += M[i, k] * e[k]
+        pose[i] = s
+    for j in range(n):
+        # (N^T pose)_j = pose_j - sum_i (Jbar J)_ij pose_i
+        s = 0.0
+        for i in range(n):
+            bj = 0.0
+            for k in range(6):
+                bj += Jbar[i, k] * J[k, j]
+            s += bj * pose[i]
+        tj = 0.0
+        for k in range(6):
+            tj += J[k, j] * w[k]
+        t = tj + bias[j] + (pose[j] - s)
+        lo = prm[3, j]
+        hi = prm[4, j]
+        out[j] = lo if t < lo else (hi if t > hi else t)
 
 
 @numba.njit(cache=True)
-def _osc_torques(M_full, jacp, jacr, qpos, qvel, qfrc_bias, ref_pos, ref_mat, org_pos, org_mat, goal, prm, idx, out):
-    """Gather the arm's blocks from full-dof arrays, then :func:`_osc_core`; ``idx`` (2, n): qpos, qvel indices."""
+def _osc_substep(M_full, jac, qpos, qvel, qfrc_bias, site_xpos, site_xmat, ctrl, goal, prm, idx, sites, tau):
+    """Gather the arm's blocks from full-dof arrays, run :func:`_osc_core`, and write the torques into ``ctrl``.
+
+    ``jac`` (6, nv) is the end-effector site's position then rotation
+    Jacobian; ``idx`` (3, n) the arm's qpos, qvel and actuator indices;
+    ``sites`` (2,) the end-effector and base-frame site ids; ``tau`` (n,) a
+    scratch for the torques.
+    """
     n = idx.shape[1]
-    qi = idx[1]
     J = np.empty((6, n))
     M = np.empty((n, n))
     jpos = np.empty(n)
     jvel = np.empty(n)
     bias = np.empty(n)
     for k in range(n):
-        c = qi[k]
-        for r in range(3):
-            J[r, k] = jacp[r, c]
-            J[3 + r, k] = jacr[r, c]
+        c = idx[1, k]
+        for r in range(6):
+            J[r, k] = jac[r, c]
         for b in range(n):
-            M[k, b] = M_full[c, qi[b]]
+            M[k, b] = M_full[c, idx[1, b]]
         jpos[k] = qpos[idx[0, k]]
         jvel[k] = qvel[c]
         bias[k] = qfrc_bias[c]
-    # The site's velocity is its Jacobian over all dofs times qvel (robosuite's get_site_xvelp/xvelr).
+    # The site's velocity is its Jacobian over all dofs times qvel (robosuite's get_site_xvelp / xvelr).
     vel = np.zeros(6)
-    for r in range(3):
-        sp = 0.0
-        sr = 0.0
+    for r in range(6):
+        s = 0.0
         for c in range(qvel.shape[0]):
-            sp += jacp[r, c] * qvel[c]
-            sr += jacr[r, c] * qvel[c]
-        vel[r] = sp
-        vel[3 + r] = sr
-    _osc_core(J, vel, M, jpos, jvel, bias, ref_pos, ref_mat, org_pos, org_mat, goal, prm, out)
+            s += jac[r, c] * qvel[c]
+        vel[r] = s
+    e, b = sites[0], sites[1]
+    _osc_core(J, vel, M, jpos, jvel, bias, site_xpos[e], site_xmat[e], site_xpos[b], site_xmat[b], goal, prm, tau)
+    for k in range(n):
+        ctrl[idx[2, k]] = tau[k]
 
 
 class LeanStepper:
@@ -190,13 +286,12 @@ class LeanStepper:
         self._prm[1, :6] = arm.kd
         self._prm[3] = cr[self._arm_act, 0]
         self._prm[4] = cr[self._arm_act, 1]
-        self._idx = np.array([arm.qpos_index, arm.qvel_index], dtype=np.int64)
-        self._jacp = np.zeros((3, m.nv))
-        self._jacr = np.zeros((3, m.nv))
+        self._idx = np.array([arm.qpos_index, arm.qvel_index, self._arm_act], dtype=np.int64)
+        self._sites = np.array([self.eef_site, self.base_site], dtype=np.int64)
+        self._jac = np.zeros((6, m.nv))
         self._M = np.zeros((m.nv, m.nv))
         self._tau = np.zeros(n)
         self._goal = np.zeros(12)
-        self._arm = arm
         self._set_state_from(arm, grip, robot.gripper[arm_name])
 
     @staticmethod
@@ -294,42 +389,45 @@ class LeanStepper:
         self._gripper_action = np.clip(g, -1.0, 1.0)
         lo, hi, mid = self._grip_in
         self._gripper_goal = (np.clip(self._gripper_action, lo, hi) - mid) * self._grip_scale + self._grip_out
+        # SimpleGripController.run_controller, clipped to the actuator range. robosuite writes it on
+        # every substep; it is constant over the control step and nothing else writes ctrl.
+        v = self._grip_bias + self._grip_weight * self._gripper_goal
+        self.data.ctrl[self._grip_act] = np.clip(v, *self._grip_range)
 
     def step(self, action: np.ndarray) -> None:
         """Advance one control step with the 7-D ``action``, as ``env.step(action)`` would (no observation)."""
         m, d = self.model, self.data
         action = np.asarray(action, dtype=float)
-        jacp, jacr, M, tau, goal, prm, idx = self._jacp, self._jacr, self._M, self._tau, self._goal, self._prm, self._idx
-        eef, base, arm_act = self.eef_site, self.base_site, self._arm_act
+        jac, M, tau, goal, prm, idx, sites = self._jac, self._M, self._tau, self._goal, self._prm, self._idx, self._sites
+        jacp, jacr = jac[:3], jac[3:]
+        # MjData's arrays are fixed buffers: take the views once per step, not per substep.
+        qpos, qvel, bias, qM, xpos, xmat, ctrl = d.qpos, d.qvel, d.qfrc_bias, d.qM, d.site_xpos, d.site_xmat, d.ctrl
+        eef = self.eef_site
         for i in range(self.n_substeps):
             mujoco.mj_step1(m, d)
-            c = self._cached
-            if c is not None:
-                self._cached = None
-                if i == 0:
-                    self._set_goal(action, c["ref_pos"], c["ref_ori_mat"])
-                    self._write_gripper()
-                vel = np.concatenate([c["ref_pos_vel"], c["ref_ori_vel"]])
-                _osc_core(c["J_full"], vel, c["mass_matrix"], c["joint_pos"], c["joint_vel"], d.qfrc_bias[idx[1]],
-                          c["ref_pos"], c["ref_ori_mat"].ravel(), d.site_xpos[base], d.site_xmat[base], goal, prm, tau)
+            if self._cached is not None:
+                self._cached_substep(action, i == 0)
             else:
-                ref_pos, ref_mat = d.site_xpos[eef], d.site_xmat[eef]
                 if i == 0:
-                    self._set_goal(action, np.array(ref_pos), np.array(ref_mat.reshape(3, 3)))
-                    self._write_gripper()
+                    self._set_goal(action, np.array(xpos[eef]), np.array(xmat[eef].reshape(3, 3)))
                 mujoco.mj_jacSite(m, d, jacp, jacr, eef)
-                mujoco.mj_fullM(m, M, d.qM)
-                _osc_torques(M, jacp, jacr, d.qpos, d.qvel, d.qfrc_bias, ref_pos, ref_mat,
-                             d.site_xpos[base], d.site_xmat[base], goal, prm, idx, tau)
-            d.ctrl[arm_act] = tau
+                mujoco.mj_fullM(m, M, qM)
+                _osc_substep(M, jac, qpos, qvel, bias, xpos, xmat, ctrl, goal, prm, idx, sites, tau)
             mujoco.mj_step2(m, d)
         env = self.env
         env.timestep += 1
         env.cur_time += env.control_timestep
 
-    def _write_gripper(self) -> None:
-        v = self._grip_bias + self._grip_weight * self._gripper_goal
-        self.data.ctrl[self._grip_act] = np.clip(v, *self._grip_range)
+    def _cached_substep(self, action: np.ndarray, policy_step: bool) -> None:
+        c, d = self._cached, self.data
+        self._cached = None
+        if policy_step:
+            self._set_goal(action, c["ref_pos"], c["ref_ori_mat"])
+        vel = np.concatenate([c["ref_pos_vel"], c["ref_ori_vel"]])
+        base = self.base_site
+        _osc_core(c["J_full"], vel, c["mass_matrix"], c["joint_pos"], c["joint_vel"], d.qfrc_bias[self._idx[1]],
+                  c["ref_pos"], c["ref_ori_mat"].ravel(), d.site_xpos[base], d.site_xmat[base], self._goal, self._prm, self._tau)
+        d.ctrl[self._idx[2]] = self._tau
 
     def observations(self) -> dict[str, np.ndarray]:
         """Return robosuite's proprioceptive observations after :meth:`step`, by their observable names.
