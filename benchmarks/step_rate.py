@@ -37,22 +37,28 @@ def _loop_rate(wc, pol, filt, steps: int) -> tuple[float, int]:
     return done / (time.perf_counter() - t0), done
 
 
-def _raw_rates(wc, episodes: list[tuple[int, list]], rounds: int) -> tuple[float, float]:
-    """Return (robosuite, lean) raw control steps/s, timing the two alternately, one episode at a time."""
+def _raw_rates(wc, episodes: list[tuple[int, list]], rounds: int) -> dict[str, tuple[float, float]]:
+    """Return {backend: (wall, cpu) control steps/s}, timing robosuite and lean alternately, one episode at a time.
+
+    CPU time (this process's, ``time.process_time``) is less disturbed than
+    wall time when other processes share the cores.
+    """
     env = wc.env
-    spent = {"robosuite": 0.0, "lean": 0.0}
+    wall = {"robosuite": 0.0, "lean": 0.0}
+    cpu = dict(wall)
     n = 0
     for _ in range(rounds):
         for seed, actions in episodes:
-            for backend in spent:
+            for backend in wall:
                 wc.reset(seed, episode_rng(seed, 1))
                 step = LeanStepper(env).step if backend == "lean" else env.step
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 for a in actions:
                     step(a)
-                spent[backend] += time.perf_counter() - t0
+                wall[backend] += time.perf_counter() - t0
+                cpu[backend] += time.process_time() - c0
             n += len(actions)
-    return n / spent["robosuite"], n / spent["lean"]
+    return {b: (n / wall[b], n / cpu[b]) for b in wall}
 
 
 def main() -> None:
@@ -80,15 +86,18 @@ def main() -> None:
     run_episode(wc, pol, 0, max_steps=20)  # warm caches
     wc.reset(0, episode_rng(0, 1))
     LeanStepper(wc.env).step(np.zeros(7))  # compile (or load) the lean kernels
-    raw, lean = _raw_rates(wc, episodes, args.rounds)
+    rates = _raw_rates(wc, episodes, args.rounds)
+    (raw, raw_cpu), (lean, lean_cpu) = rates["robosuite"], rates["lean"]
     unf, n1 = _loop_rate(wc, pol, None, args.steps)
     filt = make_filter(ArmConfig("frontier_bench", "scripted", "composite", 0.02, 0.005, "retreat"))
     fil, n2 = _loop_rate(wc, pol, filt, args.steps)
     wl = Workcell(load("frontier_bench"), backend="lean")
     unf_l, n3 = _loop_rate(wl, pol, None, args.steps)
     fil_l, n4 = _loop_rate(wl, pol, filt, args.steps)
-    print(f"raw robosuite env.step:        {raw:7.1f} steps/s ({total * args.rounds} steps, alternating with lean)")
-    print(f"raw lean step:                 {lean:7.1f} steps/s ({total * args.rounds} steps)  {lean / raw:.2f}x robosuite (target >= 2.5)")
+    print(f"raw robosuite env.step:        {raw:7.1f} steps/s ({total * args.rounds} steps, alternating with lean); "
+          f"{raw_cpu:.1f} per CPU second")
+    print(f"raw lean step:                 {lean:7.1f} steps/s ({total * args.rounds} steps)  {lean / raw:.2f}x robosuite "
+          f"(target >= 2.5); {lean_cpu:.1f} per CPU second, {lean_cpu / raw_cpu:.2f}x")
     print(f"unfiltered episode loop:       {unf:7.1f} steps/s ({n1} steps)  {unf / raw:.3f}x raw (target >= 0.9)")
     print(f"filtered loop (composite+ret): {fil:7.1f} steps/s ({n2} steps)  {fil / unf:.3f}x unfiltered (target >= 0.85)")
     print(f"lean unfiltered loop:          {unf_l:7.1f} steps/s ({n3} steps)  {unf_l / unf:.2f}x robosuite loop")
