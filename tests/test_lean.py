@@ -195,3 +195,10 @@ def test_spd_inverse_is_the_inverse_and_falls_back_to_pinv_when_singular():
     J = rng.normal(size=(6, 4))  # rank 4: the Jacobian of an arm at a singularity
     S = J @ J.T
     np.testing.assert_allclose(_spd_inverse(S), np.linalg.pinv(S), rtol=1e-8, atol=1e-10)
+
+
+def test_lean_step_checks_the_action_shape(cells):
+    wc = cells["lean"]
+    wc.reset(0, episode_rng(0, 1))
+    with pytest.raises(ValueError, match=r"shape \(7,\)"):
+        wc.lean.step(np.zeros(6))

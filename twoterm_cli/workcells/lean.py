@@ -258,7 +258,8 @@ class LeanStepper:
             raise LeanUnsupported(f"one arm with a gripper supported, got parts {list(parts)}")
         arm, grip = parts[arm_name], parts[grip_name]
         self._check(arm, grip, robot.gripper[arm_name])
-        self.n_substeps = int(env.control_timestep / env.model_timestep)
+        self.n_substeps = int(env.control_timestep / env.model_timestep)  # as env.step counts them
+        self.action_dim = int(robot.action_dim)
         self.eef_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, arm.ref_name)
         self.base_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{arm.naming_prefix}{arm.part_name}_center")
         if m.body_weldid[m.site_bodyid[self.base_site]] != 0:
@@ -369,9 +370,9 @@ class LeanStepper:
 
     # -- stepping -----------------------------------------------------------------------------
     def _set_goal(self, action: np.ndarray, ref_pos: np.ndarray, ref_mat: np.ndarray) -> None:
-        # OperationalSpaceController.set_goal in "achieved" mode, base frame,
-        # with robosuite's own transform helpers (its quat2mat rounds through
-        # float32; so must we).
+        # The policy-step part of robosuite's control: OperationalSpaceController.set_goal
+        # in "achieved" mode, base frame, with robosuite's own transform helpers (its
+        # quat2mat rounds through float32; so must we); the gripper's goal and its ctrl.
         T, d = self._T, self.data
         lo, hi, mid = self._arm_in
         delta = (np.clip(action[:6], lo, hi) - mid) * self._arm_scale + self._arm_out
@@ -398,6 +399,8 @@ class LeanStepper:
         """Advance one control step with the 7-D ``action``, as ``env.step(action)`` would (no observation)."""
         m, d = self.model, self.data
         action = np.asarray(action, dtype=float)
+        if action.shape != (self.action_dim,):
+            raise ValueError(f"action must have shape ({self.action_dim},), got {action.shape}")
         jac, M, tau, goal, prm, idx, sites = self._jac, self._M, self._tau, self._goal, self._prm, self._idx, self._sites
         jacp, jacr = jac[:3], jac[3:]
         # MjData's arrays are fixed buffers: take the views once per step, not per substep.
