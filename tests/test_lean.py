@@ -105,8 +105,11 @@ def test_lean_state_round_trip_repeats_exactly(cells):
         return np.array(out), wc.lean.get_state()
 
     first, end1 = run()
+    # mj_step1 recomputes everything from the integration state, so stepping
+    # needs no mj_forward. (The derived fields at a snapshot, xpos and contacts,
+    # are from the last substep's mj_step1, one substep behind qpos; a snapshot
+    # that must reproduce observations exactly keeps them too, e.g. mj_copyData.)
     mujoco.mj_setState(m, d, sim_state, mujoco.mjtState.mjSTATE_INTEGRATION)
-    mujoco.mj_forward(m, d)
     wc.lean.set_state(ctrl_state)
     second, end2 = run()
     np.testing.assert_array_equal(first, second)
