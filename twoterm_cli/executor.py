@@ -83,7 +83,7 @@ class WorkerState:
         wkey = (arm.workcell_digest or arm.workcell, bool(policy.needs_image), arm.backend)
         if wkey not in self.workcells:
             spec = WorkcellSpec.from_data(arm.workcell_spec) if arm.workcell_spec else load(arm.workcell)
-            self.workcells[wkey] = Workcell(spec, camera=policy.needs_image)
+            self.workcells[wkey] = Workcell(spec, camera=policy.needs_image, backend=arm.backend)
         wc, instruction = self.workcells[wkey], opts.get("instruction")
         if task.share and len(task.arms) > 1 and can_share(policy):
             runs = [ArmRun(a.config_hash, make_filter(a), make_noise(a), _occupancy(a)) for a in task.arms]

@@ -12,7 +12,11 @@ from ..executor import LocalExecutor, SeedTask, WorkerDied, default_workers, gro
 from ..store import Store, StoreError
 from ..workcells.spec import WorkcellSpec, load
 
-BACKENDS = ("robosuite",)
+#: Stepping paths: ``lean`` computes robosuite's OSC_POSE control law directly on
+#: its MjData (about 5x faster; docs/backends.md), ``robosuite`` calls env.step.
+#: ``auto`` is lean for state-only policies and robosuite for policies that
+#: need camera images. The resolved one is stored with every arm.
+BACKENDS = ("auto", "lean", "robosuite")
 
 #: Upper bounds checked before anything is written (docs/commands.md).
 MAX_EPISODES = 100_000  # per arm: about a month of simulation on two cores
@@ -43,7 +47,7 @@ class Settings:
     horizon: int = 3
     max_steps: int | None = None
     policy_options: tuple = ()  # (key, value) pairs handed to the policy factory
-    backend: str = "robosuite"  # the stepping path
+    backend: str = "auto"  # the stepping path: auto, lean or robosuite
     share: bool = True  # simulate each seed's unfiltered prefix once and branch the filtered arms (same results)
 
     def validate(self) -> None:
@@ -98,6 +102,16 @@ class Settings:
 
     def policy_for(self, spec: WorkcellSpec) -> str:
         return self.policy or spec.policy
+
+    def backend_for(self, policy: str) -> str:
+        """Return the stepping path for ``policy``: the one asked for, or lean unless the policy needs images."""
+        from ..policies.base import needs_image
+
+        if self.backend == "auto":
+            return "robosuite" if needs_image(policy) else "lean"
+        if self.backend == "lean" and needs_image(policy):
+            raise ExperimentError(f"--backend lean is state-only; policy {policy!r} needs camera images (use robosuite)")
+        return self.backend
 
     def max_steps_for(self, spec: WorkcellSpec) -> int:
         """Return the effective step cap: the workcell's own, lowered by --max-steps."""

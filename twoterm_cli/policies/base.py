@@ -66,6 +66,11 @@ def make_policy(name: str, **options) -> Policy:
     raise PolicyError(f"unknown policy {name!r}{hint}; choose scripted, scripted_arc or openvla:PATH")
 
 
+def needs_image(name: str) -> bool:
+    """Return whether the policy named ``name`` reads camera images (so the workcell must render)."""
+    return name.startswith("openvla:")
+
+
 def make_policy_check(name: str, options: dict) -> None:
     """Raise PolicyError if ``name`` or its options cannot make a policy, without loading weights."""
     if name in SCRIPTED:
