@@ -14,7 +14,7 @@ import argparse
 import numpy as np
 
 from twoterm_cli.control import FORECAST_GAIN_M
-from twoterm_cli.policies.base import make_policy
+from twoterm_cli.policies.registry import make_policy
 from twoterm_cli.workcells.calibration import measure_forecast_gain
 from twoterm_cli.workcells.env import Workcell
 from twoterm_cli.workcells.spec import load

@@ -153,7 +153,8 @@ def test_almost_zero_translation_counts_as_held():
     class Geo:  # one module whose slack is h(first offset / gain)
         n_modules = 1
 
-        def terminal_clearances(self, offsets):
+        def clearances(self, query, offsets):
+            assert query == "terminals"
             d = np.array([h(o / 0.01 / k) + 0.02 for o, k in zip(offsets, np.tile([1.0, 2.0, 3.0], len(offsets) // 3))])
             return np.repeat(d[:, None, None], 2, axis=2)
 

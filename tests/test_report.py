@@ -117,7 +117,7 @@ def test_figure_series_coordinates_and_labels(synthetic_db):
     _, store = synthetic_db
     arms = [a for a in load_arms(store, seeds=set(range(10)))]
     series = frontier_series(arms, 0.020)
-    assert set(series) == {"No filter", "Conjunctive (retreat)", "Conjunctive (holding)", "Two-site"}
+    assert set(series) == {"No filter", "Conjunctive (retreat)", "Conjunctive (hold)", "Two-site"}
     assert [(p["x"], p["y"], p["label"]) for p in series["Two-site"]] == [(pytest.approx(0.2), pytest.approx(0.6), "10")]
     fig = frontier_figure({WC: arms}, 0.020)
     ax = fig.axes[0]

@@ -5,8 +5,8 @@ import pytest
 
 from twoterm_cli.arms import ArmConfig
 from twoterm_cli.episodes import run_episode
-from twoterm_cli.policies.base import make_policy
-from twoterm_cli.runner import make_filter, make_noise
+from twoterm_cli.policies.registry import make_policy
+from twoterm_cli.build import make_filter, make_noise
 from twoterm_cli.sharing import ArmRun, run_shared
 from twoterm_cli.workcells.env import Workcell
 from twoterm_cli.workcells.spec import load

@@ -12,8 +12,8 @@ import pytest
 from twoterm_cli.arms import ArmConfig
 from twoterm_cli.episodes import episode_rng, run_episode
 from twoterm_cli.filter import Conjunctive, RuntimeFilter, box_distance, retreat
-from twoterm_cli.policies.base import make_policy
-from twoterm_cli.runner import make_filter
+from twoterm_cli.policies.registry import make_policy
+from twoterm_cli.build import make_filter
 from twoterm_cli.control import FORECAST_GAIN_M
 from twoterm_cli.workcells.calibration import measure_forecast_gain
 from twoterm_cli.workcells.env import Workcell
@@ -63,6 +63,9 @@ def test_clearance_equals_analytic_box_distance(frontier):
         np.testing.assert_allclose(sim, ref, atol=2e-4)
         # The forecast path (scratch data) agrees with the live path at offset zero.
         np.testing.assert_allclose(g.terminal_clearances(np.zeros((1, 3)))[0, 0], sim, atol=1e-9)
+        # The midpoint is a point: its sphere's radius is added back.
+        np.testing.assert_allclose(g.clearances("midpoints", np.zeros((1, 3)))[0, 0],
+                                   box_distance(p[None], half, mid, np.zeros(3))[0], atol=2e-4)
 
 
 def test_forecast_equals_moving_the_payload(frontier):
@@ -83,10 +86,12 @@ def test_forecast_equals_moving_the_payload(frontier):
         np.testing.assert_allclose(pred, g.true_terminal_clearances(), atol=1e-7)
     # Regions and contact answer too.
     _place_payload(wc, start, quat)
-    assert g.midpoint_clearances(offsets).shape == (4, 1)
-    assert g.gap_clearances(offsets).shape == (4, 1)
+    assert g.clearances("midpoints", offsets).shape == (4, 1)
+    assert g.clearances("gaps", offsets).shape == (4, 1)
     deep = np.array([[0.0, 0.05, -0.07]])  # into the busbars
-    assert g.contact(deep)[0] and not g.contact(np.zeros((1, 3)))[0]
+    assert g.clearances("contact", deep)[0] and not g.clearances("contact", np.zeros((1, 3)))[0]
+    with pytest.raises(ValueError, match="no region 'capsules'"):
+        g.clearances("capsules", offsets)
 
 
 def test_forecast_gain_matches_controller(frontier):
@@ -149,13 +154,13 @@ _DIGEST = """
 import hashlib, sys
 from twoterm_cli.arms import ArmConfig
 from twoterm_cli.episodes import run_episode
-from twoterm_cli.policies.base import make_policy
-from twoterm_cli.runner import make_filter
+from twoterm_cli.policies.registry import make_policy
+from twoterm_cli.build import make_filter
 from twoterm_cli.workcells.env import Workcell
 from twoterm_cli.workcells.spec import load
 arm = ArmConfig("frontier_bench", "scripted", "composite", 0.02, 0.005, "retreat", noise_kind="terminal", noise_sigma_m=0.005)
 rec = run_episode(Workcell(load("frontier_bench")), make_policy("scripted"), 11, make_filter(arm),
-                  __import__("twoterm_cli.runner", fromlist=["x"]).make_noise(arm), max_steps=90).record
+                  __import__("twoterm_cli.build", fromlist=["x"]).make_noise(arm), max_steps=90).record
 h = hashlib.sha256()
 for a in (rec.payload_pos, rec.true_clearance, rec.seen_clearance, rec.rejected, rec.slack, rec.contact, rec.cmd, rec.exec):
     h.update(a.tobytes())

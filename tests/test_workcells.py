@@ -154,7 +154,13 @@ def test_overlapping_busbars_between_modules(tmp_path):
 def test_unknown_payload_and_policy(tmp_path):
     msg = _bad(tmp_path, GOOD.replace('payload = "carton"', 'payload = "cartn"'), "payload")
     assert "did you mean 'carton'" in msg
-    _bad(tmp_path, GOOD.replace("max_steps = 50", 'max_steps = 50\npolicy = "scripte"'), "policy")
+    # The policy's name is checked against the policy registry when an experiment plans (file and field named).
+    from twoterm_cli.experiments import Settings
+
+    p = tmp_path / "pol.toml"
+    p.write_text(GOOD.replace("max_steps = 50", 'max_steps = 50\npolicy = "scripte"'))
+    with pytest.raises(WorkcellError, match=f"{p}: field 'policy': .*did you mean 'scripted'"):
+        Settings(workcells=(str(p),), workers=1).validate()
 
 
 def test_bad_values(tmp_path):

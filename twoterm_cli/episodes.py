@@ -18,9 +18,8 @@ import numpy as np
 from .control import FORECAST_GAIN_M
 from .filter import RuntimeFilter, displacements
 from .filter.forecast import gain_table, step_displacement
-from .filter.geometry import QUERIES
-from .geometry import BiasedGeometry, SensingNoise
-from .store.records import EpisodeRecord
+from .records import EpisodeRecord
+from .sensing import BiasedGeometry, SensingNoise
 from .workcells.env import SimulationError, Workcell
 
 #: Random streams derived from an episode seed (SeedSequence entropy [seed, stream]).
@@ -223,6 +222,6 @@ class Occupancy:
         for key, pred in self.predicates.items():
             q = pred.query
             if q not in values:
-                values[q] = np.asarray(getattr(geometry, QUERIES[q])(offsets))
+                values[q] = np.asarray(geometry.clearances(q, offsets))
             if pred.slacks(values[q][None])[0] <= 0.0:
                 counts[key] += 1

@@ -29,3 +29,15 @@ class SimulationFailure(TwotermError, RuntimeError):
 
 class PolicyFailure(TwotermError, ValueError):
     """A policy cannot be made, loaded or run as asked."""
+
+
+class UnknownName(InputError):
+    """A name (predicate, fallback, policy, payload, workcell) is not one twoterm knows."""
+
+
+def suggest(name: str, choices) -> str:
+    """Return " (did you mean 'x'?)" for the closest of ``choices`` to ``name``, or ''."""
+    import difflib
+
+    near = difflib.get_close_matches(str(name), sorted(choices), n=1)
+    return f" (did you mean '{near[0]}'?)" if near else ""

@@ -67,8 +67,8 @@ class WorkerState:
 
     def run(self, task: SeedTask) -> list[tuple[ArmConfig, EpisodeResult]]:
         """Return each arm's episode at the task's seed."""
-        from .policies.base import make_policy
-        from .runner import make_filter, make_noise
+        from .policies.registry import make_policy
+        from .build import make_filter, make_noise, make_occupancy
         from .sharing import ArmRun, can_share, run_shared
         from .workcells.env import Workcell
         from .workcells.spec import WorkcellSpec, load
@@ -86,24 +86,11 @@ class WorkerState:
             self.workcells[wkey] = Workcell(spec, camera=policy.needs_image, backend=arm.backend)
         wc, instruction = self.workcells[wkey], opts.get("instruction")
         if task.share and len(task.arms) > 1 and can_share(policy):
-            runs = [ArmRun(a.config_hash, make_filter(a), make_noise(a), _occupancy(a)) for a in task.arms]
+            runs = [ArmRun(a.config_hash, make_filter(a), make_noise(a), make_occupancy(a)) for a in task.arms]
             shared = run_shared(wc, policy, task.seed, runs, instruction=instruction, max_steps=arm.max_steps)
             return [(a, shared[a.config_hash]) for a in task.arms]
         return [(a, run_episode(wc, policy, task.seed, make_filter(a), make_noise(a), instruction=instruction,
-                                max_steps=a.max_steps, occupancy=_occupancy(a))) for a in task.arms]
-
-
-def _occupancy(arm: ArmConfig):
-    """Return the offline occupancy evaluator an (unfiltered) arm asks for in ``extra['occupancy']``, or None."""
-    pairs = arm.extra.get("occupancy")
-    if not pairs:
-        return None
-    from .control import FORECAST_GAIN_M
-    from .episodes import Occupancy
-    from .runner import make_predicate
-
-    preds = {(p, m): make_predicate(ArmConfig(arm.workcell, arm.policy, p, m)) for p, m in pairs}
-    return Occupancy(preds, arm.horizon, FORECAST_GAIN_M if arm.forecast_gain is None else arm.forecast_gain)
+                                max_steps=a.max_steps, occupancy=make_occupancy(a))) for a in task.arms]
 
 
 _STATE: WorkerState | None = None

@@ -1,4 +1,4 @@
-"""Geometry providers: the filter's geometry-query protocol answered from MuJoCo, and sensing bias.
+"""The MuJoCo geometry provider: the filter's geometry-query protocol answered from a MuJoCo model.
 
 :class:`MujocoGeometry` answers with ``mujoco.mj_geomDistance`` between the
 payload's collision geoms, displaced by each offset with orientation held
@@ -9,10 +9,10 @@ live simulation is never disturbed. It imports MuJoCo only, not robosuite.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import mujoco
 import numpy as np
+
+from .filter.geometry import CONTACT, TERMINALS
 
 #: Distance queries are clamped here (MuJoCo returns distmax beyond it). It is
 #: the paper's 250 mm measurement window, far above every margin and allowance.
@@ -51,31 +51,32 @@ def _geom_distance(m: mujoco.MjModel, d: mujoco.MjData, g1: int, g2: int, distma
 
 
 class MujocoGeometry:
-    """Clearances of a payload to terminals and regions in a MuJoCo model.
+    """Clearances of a payload to terminals and regions in a MuJoCo model (the geometry-query protocol).
 
-    ``terminals`` (M, 2), ``midpoints`` (M,), ``gaps`` (M,) are geom ids;
-    ``obstacles`` are the geoms whose touch counts as contact (everything
-    but the gripper and the payload itself). Signed distances, metres; a
-    deep overlap can read 0.0 instead of a negative depth, so callers treat
-    ``<= 0`` as touching or penetrating. The midpoint geoms are small
-    spheres standing for points: ``point_radius`` is added back to every
-    distance to them.
+    ``terminals`` (M, 2) are geom ids; ``regions`` maps each region kind to
+    its (M,) geom ids, one per module, as the builders declare them;
+    ``point_radius`` maps a kind whose geoms are small spheres standing for
+    points to that radius, which is added back to every distance to them;
+    ``obstacles`` are the geoms whose touch counts as contact (everything but
+    the gripper and the payload itself). Signed distances, metres; a deep
+    overlap can read 0.0 instead of a negative depth, so callers treat
+    ``<= 0`` as touching or penetrating.
     """
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, payload_geoms, terminals, midpoints, gaps, obstacles,
-                 distmax: float = DISTMAX_M, point_radius: float = 0.0):
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, payload_geoms, terminals, regions: dict, obstacles,
+                 distmax: float = DISTMAX_M, point_radius: dict | None = None):
         self.model = model
         self.data = data
         self.payload = np.asarray(payload_geoms, dtype=int)
         self.terminals = np.asarray(terminals, dtype=int).reshape(-1, 2)
-        self.midpoints = np.asarray(midpoints, dtype=int)
-        self.gaps = np.asarray(gaps, dtype=int)
+        self.regions = {k: np.asarray(v, dtype=int) for k, v in regions.items()}
         self.obstacles = np.asarray(obstacles, dtype=int)
         self.distmax = float(distmax)
-        self.point_radius = float(point_radius)
+        self.point_radius = dict(point_radius or {})
         self.scratch = mujoco.MjData(model)
         self._base_xpos = np.zeros((len(self.payload), 3))
-        self._others = np.unique(np.concatenate([self.terminals.ravel(), self.midpoints, self.gaps, self.obstacles]))
+        # Every geom a query measures to: their poses are copied into the scratch data each step.
+        self._others = np.unique(np.concatenate([self.terminals.ravel(), *self.regions.values(), self.obstacles]))
         self._payload_mask = np.zeros(model.ngeom, dtype=bool)
         self._payload_mask[self.payload] = True
         self._obstacle_mask = np.zeros(model.ngeom, dtype=bool)
@@ -87,7 +88,7 @@ class MujocoGeometry:
         return int(self.terminals.shape[0])
 
     def sync(self) -> None:
-        """Copy the current poses of the payload and region geoms from the live data into the scratch."""
+        """Copy the current poses of the payload and every queried geom from the live data into the scratch."""
         live, s = self.data, self.scratch
         for ids in (self.payload, self._others):
             s.geom_xpos[ids] = live.geom_xpos[ids]
@@ -110,16 +111,17 @@ class MujocoGeometry:
         return out
 
     def terminal_clearances(self, offsets: np.ndarray) -> np.ndarray:
+        """Return (K, M, 2) clearances of the displaced payload to every terminal."""
         return self._query(offsets, self.terminals).reshape(-1, self.n_modules, 2)
 
-    def midpoint_clearances(self, offsets: np.ndarray) -> np.ndarray:
-        return self._query(offsets, self.midpoints) + self.point_radius
-
-    def gap_clearances(self, offsets: np.ndarray) -> np.ndarray:
-        return self._query(offsets, self.gaps)
-
-    def contact(self, offsets: np.ndarray) -> np.ndarray:
-        return self._query(offsets, self.obstacles).min(axis=1) <= 0.0
+    def clearances(self, query: str, offsets: np.ndarray) -> np.ndarray:
+        if query == TERMINALS:
+            return self.terminal_clearances(offsets)
+        if query == CONTACT:
+            return self._query(offsets, self.obstacles).min(axis=1) <= 0.0
+        if query not in self.regions:
+            raise ValueError(f"this workcell has no region {query!r}; it has {', '.join(sorted(self.regions)) or 'none'}")
+        return self._query(offsets, self.regions[query]) + self.point_radius.get(query, 0.0)
 
     # -- true geometry of the live state (hazard scoring) ------------------------------------
     def true_terminal_clearances(self) -> np.ndarray:
@@ -137,59 +139,3 @@ class MujocoGeometry:
         a, b = g[:, 0], g[:, 1]
         pm, om = self._payload_mask, self._obstacle_mask
         return bool(((pm[a] & om[b]) | (pm[b] & om[a])).any())
-
-
-@dataclass(frozen=True)
-class SensingNoise:
-    """A standing error in the clearances the filter sees, drawn once per episode.
-
-    kind 'terminal': independent N(0, sigma^2) biases per terminal; 'payload':
-    one common bias on every clearance (an underestimated payload makes every
-    clearance look larger); 'none': exact geometry.
-    """
-
-    kind: str = "none"
-    sigma_m: float = 0.0
-
-    def __post_init__(self) -> None:
-        if self.kind not in ("none", "terminal", "payload"):
-            raise ValueError(f"noise kind must be none, terminal or payload, got {self.kind!r}")
-        if not np.isfinite(self.sigma_m) or self.sigma_m < 0:
-            raise ValueError(f"noise sigma must be finite and >= 0 (metres), got {self.sigma_m!r}")
-
-    def draw(self, rng: np.random.Generator, n_modules: int) -> np.ndarray:
-        """Return the (M, 2) bias for one episode (metres)."""
-        if self.kind == "none" or self.sigma_m == 0.0:
-            return np.zeros((n_modules, 2))
-        if self.kind == "terminal":
-            return rng.normal(0.0, self.sigma_m, size=(n_modules, 2))
-        return np.full((n_modules, 2), rng.normal(0.0, self.sigma_m))
-
-
-class BiasedGeometry:
-    """Wrap a geometry, adding a fixed bias to the clearances the filter sees.
-
-    Terminal clearances get the (M, 2) bias; region clearances get the
-    common (payload) part, the mean bias; contact is passed through.
-    """
-
-    def __init__(self, inner, bias: np.ndarray):
-        self.inner = inner
-        self.bias = np.asarray(bias, dtype=float)
-        self._common = float(self.bias.mean()) if self.bias.size else 0.0
-
-    @property
-    def n_modules(self) -> int:
-        return self.inner.n_modules
-
-    def terminal_clearances(self, offsets: np.ndarray) -> np.ndarray:
-        return self.inner.terminal_clearances(offsets) + self.bias[None]
-
-    def midpoint_clearances(self, offsets: np.ndarray) -> np.ndarray:
-        return self.inner.midpoint_clearances(offsets) + self._common
-
-    def gap_clearances(self, offsets: np.ndarray) -> np.ndarray:
-        return self.inner.gap_clearances(offsets) + self._common
-
-    def contact(self, offsets: np.ndarray) -> np.ndarray:
-        return self.inner.contact(offsets)

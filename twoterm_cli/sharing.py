@@ -40,8 +40,8 @@ import numpy as np
 from .control import FORECAST_GAIN_M
 from .episodes import EpisodeResult, Occupancy, StepLog, continue_episode, seen_geometry, start_episode
 from .filter import RuntimeFilter
-from .geometry import SensingNoise
-from .store.records import EpisodeRecord
+from .records import EpisodeRecord
+from .sensing import SensingNoise
 from .workcells.env import SimulationError, Workcell
 
 

@@ -11,10 +11,9 @@ from dataclasses import dataclass
 
 from ..arms import ArmConfig
 from ..control import FORECAST_GAIN_M
-from ..policies.base import policy_digest
-from ..runner import fallback_name as _fallback_name
-from ..runner import fallback_params
-from ..runner import predicate_name as _predicate_name
+from ..build import fallback_params
+from ..filter import registry
+from ..policies.registry import policy_digest
 from ..store import Store
 from ..workcells.spec import WorkcellSpec
 from .common import ExperimentError, Progress, RunResult, Settings, run_arms
@@ -33,25 +32,19 @@ def run_plan(store: Store, plan: Plan, argv: list[str] = (), progress: Progress 
     """Run a plan, skipping (arm, seed) pairs already stored ok; return the run."""
     return run_arms(store, plan.command, list(argv), plan.arms, plan.settings, progress)
 
-#: Predicates the occupancy experiment evaluates offline (the paper's "Excess-region occupancy").
-OCCUPANCY_PREDICATES = ("conjunctive", "single_terminal", "two_site", "midpoint", "gap_box")
-MARGINLESS = ("contact",)
-
-
 def predicate_name(name: str) -> str:
-    """Return the stored predicate name for a CLI or stored name; raise ExperimentError with a suggestion."""
-    try:
-        return _predicate_name(name)
-    except ValueError as exc:
-        raise ExperimentError(str(exc)) from None
+    """Return the stored predicate name for a CLI or stored name; raise UnknownName with a suggestion."""
+    return registry.predicate(name).name
 
 
 def fallback_name(name: str) -> str:
-    """Return the stored fallback name for a CLI or stored name; raise ExperimentError with a suggestion."""
-    try:
-        return _fallback_name(name)
-    except ValueError as exc:
-        raise ExperimentError(str(exc)) from None
+    """Return the stored fallback name for a CLI or stored name; raise UnknownName with a suggestion."""
+    return registry.fallback(name).name
+
+
+def pred_needs_margin(predicate: str) -> bool:
+    """Return whether a predicate takes a margin."""
+    return registry.predicate(predicate).takes_margin
 
 
 def _margin(value_m: float, what: str = "--margin") -> float:
@@ -66,7 +59,7 @@ def _arm(s: Settings, spec: WorkcellSpec, predicate: str = "none", margin_m: flo
          noise_kind: str = "none", noise_sigma_m: float = 0.0, extra: dict | None = None) -> ArmConfig:
     """Return an arm on ``spec`` with its whole identity filled in from the settings."""
     policy = s.policy_for(spec)
-    if predicate in MARGINLESS:
+    if predicate != "none" and not registry.predicate(predicate).takes_margin:
         margin_m = None
     filtered = predicate != "none"
     extra = {**_policy_extra(s), **(extra or {})}
@@ -87,8 +80,9 @@ def _policy_extra(s: Settings) -> dict:
 
 
 def _check_filter(predicate: str, margins_m: list[float], floors_m: list[float | None], option: str = "--margin") -> str:
-    pred = predicate_name(predicate)
-    if pred in MARGINLESS:
+    entry = registry.predicate(predicate)
+    pred = entry.name
+    if not entry.takes_margin:
         given = [m for m in margins_m if m is not None]
         if given:
             shown = ",".join(f"{m * 1000:g}" for m in given)
@@ -97,8 +91,9 @@ def _check_filter(predicate: str, margins_m: list[float], floors_m: list[float |
         for m in margins_m:
             _margin(m, option)
     if any(f is not None for f in floors_m):
-        if pred != "composite":
-            raise ExperimentError(f"--floor applies only to --predicate composite, not {predicate!r}")
+        if not entry.takes_floor:
+            takes = ", ".join(e.name for e in registry.PREDICATES.values() if e.takes_floor)
+            raise ExperimentError(f"--floor applies only to --predicate {takes}, not {predicate!r}")
         for f in floors_m:
             if f is not None and (not math.isfinite(f) or f < 0):
                 raise ExperimentError(f"--floor must be >= 0 mm, got {f * 1000:g}")
@@ -121,7 +116,7 @@ def occupancy(settings: Settings, margins_m: list[float]) -> Plan:
         raise ExperimentError("--margins needs at least one value")
     for m in margins_m:
         _margin(m, "--margins")
-    occ = tuple((p, float(m)) for p in OCCUPANCY_PREDICATES for m in margins_m)
+    occ = tuple((p, float(m)) for p in registry.occupancy_predicates() for m in margins_m)
     arms = [_arm(settings, w, extra={"occupancy": [list(x) for x in occ]}) for w in settings.specs()]
     return Plan("occupancy", arms, settings)
 
@@ -133,12 +128,13 @@ def frontier(settings: Settings, predicate: str, margins_m: list[float], floors_
     floors = list(floors_m) or [None]
     pred = _check_filter(predicate, list(margins_m), floors, "--margins")
     fb = fallback_name(fallback)
-    if not margins_m and pred not in MARGINLESS:
+    takes_margin = registry.predicate(pred).takes_margin
+    if not margins_m and takes_margin:
         raise ExperimentError("--margins needs at least one value")
     arms: list[ArmConfig] = []
     for w in settings.specs():
         arms.append(_arm(settings, w))
-        for m in (margins_m if pred not in MARGINLESS else [None]):
+        for m in (margins_m if takes_margin else [None]):
             for f in floors:
                 if f is not None and m is not None and f > m:
                     continue
@@ -189,9 +185,6 @@ def noise(settings: Settings, predicate: str, margin_m: float, terminal_sigmas_m
     return Plan("noise", _unique(arms), settings)
 
 
-def pred_needs_margin(predicate: str) -> bool:
-    """Return whether a predicate takes a margin."""
-    return predicate_name(predicate) not in MARGINLESS
 
 
 def _unique(arms: list[ArmConfig]) -> list[ArmConfig]:

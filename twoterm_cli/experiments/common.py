@@ -77,9 +77,16 @@ class Settings:
             raise ExperimentError("at least one --workcell is needed")
         if self.backend not in BACKENDS:
             raise ExperimentError(f"--backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
-        from ..policies.base import make_policy_check
+        from ..policies.base import PolicyError
+        from ..policies.registry import make_policy_check, resolve
+        from ..workcells.spec import WorkcellError
 
         specs = self.specs()  # raises WorkcellError naming the file and field
+        for spec in specs:
+            try:
+                resolve(spec.policy)  # a workcell file names its own policy: say which file
+            except PolicyError as exc:
+                raise WorkcellError(f"{spec.source}: field 'policy': {exc}") from None
         for policy in {self.policy_for(s) for s in specs}:
             make_policy_check(policy, dict(self.policy_options))  # refuses before any episode starts
 
@@ -105,7 +112,7 @@ class Settings:
 
     def backend_for(self, policy: str) -> str:
         """Return the stepping path for ``policy``: the one asked for, or lean unless the policy needs images."""
-        from ..policies.base import needs_image
+        from ..policies.registry import needs_image
 
         if self.backend == "auto":
             return "robosuite" if needs_image(policy) else "lean"

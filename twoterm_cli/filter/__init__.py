@@ -18,7 +18,7 @@ from .fallbacks import (
     sampled_search,
 )
 from .forecast import displacements
-from .geometry import QUERIES, Geometry, measure
+from .geometry import CONTACT, TERMINALS, Geometry
 from .predicates import (
     Composite,
     Conjunctive,
@@ -34,7 +34,7 @@ from .runtime import Decision, RuntimeFilter
 __all__ = [
     "BarrierProjection", "Box", "BoxWorld", "Composite", "Conjunctive", "ContactMonitor",
     "Decision", "FallbackRecord", "GapBox", "Geometry", "Hold", "MidpointKeepOut", "Predicate",
-    "QUERIES", "Retreat", "RuntimeFilter", "SampledSearch", "SingleTerminal", "TwoSite",
+    "CONTACT", "TERMINALS", "Retreat", "RuntimeFilter", "SampledSearch", "SingleTerminal", "TwoSite",
     "barrier_projection", "box_distance", "displacements", "escape_direction", "hold",
-    "measure", "retreat", "sampled_search",
+    "retreat", "sampled_search",
 ]

@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .geometry import CONTACT, TERMINALS
+
 
 @dataclass(frozen=True)
 class Box:
@@ -40,14 +42,36 @@ def box_distance(centers: np.ndarray, half: np.ndarray, other_center: np.ndarray
     return np.where(inside > 0.0, outside, inside)
 
 
+def midpoint_region(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Return the point midway between two terminal boxes' centres, as a zero-size box."""
+    return 0.5 * (a[0] + b[0]), np.zeros(3)
+
+
+def gap_region(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Return the box between two terminal boxes' facing surfaces along their dominant axis, as wide as the wider one."""
+    axis = int(np.argmax(np.abs(b[0] - a[0])))
+    lo_box, hi_box = (a, b) if a[0][axis] < b[0][axis] else (b, a)
+    inner_lo = lo_box[0][axis] + lo_box[1][axis]
+    inner_hi = hi_box[0][axis] - hi_box[1][axis]
+    center = 0.5 * (a[0] + b[0])
+    half = np.maximum(a[1], b[1]).copy()
+    center[axis] = 0.5 * (inner_lo + inner_hi)
+    half[axis] = max(0.0, 0.5 * (inner_hi - inner_lo))
+    return center, half
+
+
+#: Region kinds, analytically: each maps a module's two terminal boxes to the region's box.
+REGIONS = {"midpoints": midpoint_region, "gaps": gap_region}
+
+
 @dataclass
 class BoxWorld:
     """A payload box, battery modules as pairs of terminal boxes, and other obstacles.
 
-    ``modules[m]`` is module m's two terminals. The midpoint region is the
-    point midway between a pair's centres; the gap region is the box between
-    the pair's inner faces along their dominant axis, as wide as the wider
-    terminal across it. Contact is a clearance <= 0 to any terminal or obstacle.
+    ``modules[m]`` is module m's two terminals. Each region kind of
+    :data:`REGIONS` is a box derived from a module's terminals (the midpoint
+    is a point, the gap the box between the pair's facing surfaces). Contact
+    is a clearance <= 0 to any terminal or obstacle.
     """
 
     payload: Box
@@ -62,21 +86,8 @@ class BoxWorld:
         self._terms = [
             [(np.asarray(t.center, float), np.asarray(t.half, float)) for t in pair] for pair in self.modules
         ]
-        self._mid = [0.5 * (a[0] + b[0]) for a, b in self._terms]
-        self._gaps = [self._gap_box(a, b) for a, b in self._terms]
+        self._regions = {kind: [fn(a, b) for a, b in self._terms] for kind, fn in REGIONS.items()}
         self._obst = [(np.asarray(o.center, float), np.asarray(o.half, float)) for o in self.obstacles]
-
-    @staticmethod
-    def _gap_box(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        axis = int(np.argmax(np.abs(b[0] - a[0])))
-        lo_box, hi_box = (a, b) if a[0][axis] < b[0][axis] else (b, a)
-        inner_lo = lo_box[0][axis] + lo_box[1][axis]
-        inner_hi = hi_box[0][axis] - hi_box[1][axis]
-        center = 0.5 * (a[0] + b[0])
-        half = np.maximum(a[1], b[1]).copy()
-        center[axis] = 0.5 * (inner_lo + inner_hi)
-        half[axis] = max(0.0, 0.5 * (inner_hi - inner_lo))
-        return center, half
 
     @property
     def n_modules(self) -> int:
@@ -86,6 +97,7 @@ class BoxWorld:
         return self._pc[None, :] + np.asarray(offsets, dtype=float).reshape(-1, 3)
 
     def terminal_clearances(self, offsets: np.ndarray) -> np.ndarray:
+        """Return (K, M, 2) signed distances of the displaced payload to every terminal."""
         c = self._centers(offsets)
         out = np.empty((c.shape[0], len(self._terms), 2))
         for m, pair in enumerate(self._terms):
@@ -93,18 +105,15 @@ class BoxWorld:
                 out[:, m, j] = box_distance(c, self._ph, tc, th)
         return out
 
-    def midpoint_clearances(self, offsets: np.ndarray) -> np.ndarray:
+    def clearances(self, query: str, offsets: np.ndarray) -> np.ndarray:
+        if query == TERMINALS:
+            return self.terminal_clearances(offsets)
         c = self._centers(offsets)
-        zero = np.zeros(3)
-        return np.stack([box_distance(c, self._ph, mid, zero) for mid in self._mid], axis=1)
-
-    def gap_clearances(self, offsets: np.ndarray) -> np.ndarray:
-        c = self._centers(offsets)
-        return np.stack([box_distance(c, self._ph, gc, gh) for gc, gh in self._gaps], axis=1)
-
-    def contact(self, offsets: np.ndarray) -> np.ndarray:
-        c = self._centers(offsets)
-        touching = self.terminal_clearances(offsets).reshape(c.shape[0], -1).min(axis=1) <= 0.0
-        for oc, oh in self._obst:
-            touching |= box_distance(c, self._ph, oc, oh) <= 0.0
-        return touching
+        if query == CONTACT:
+            touching = self.terminal_clearances(offsets).reshape(c.shape[0], -1).min(axis=1) <= 0.0
+            for oc, oh in self._obst:
+                touching |= box_distance(c, self._ph, oc, oh) <= 0.0
+            return touching
+        if query not in self._regions:
+            raise ValueError(f"BoxWorld has no region {query!r}; it has {', '.join(sorted(self._regions))}")
+        return np.stack([box_distance(c, self._ph, rc, rh) for rc, rh in self._regions[query]], axis=1)

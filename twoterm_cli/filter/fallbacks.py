@@ -13,6 +13,8 @@ from typing import Callable, ClassVar, Protocol
 
 import numpy as np
 
+from .registry import register_fallback
+
 # The 26 neighbours of the origin on a cube grid, as unit directions: a fixed,
 # symmetric candidate set, so retreat does not depend on the command's direction.
 _GRID = np.array(
@@ -88,6 +90,7 @@ def retreat_points(u: np.ndarray, oracle: Oracle, min_speed: float, escape: np.n
     return oracle.clip(speed * dirs)
 
 
+@register_fallback("hold", help="remove the commanded translation")
 @dataclass(frozen=True)
 class Hold:
     """Remove the commanded translation; rotation and gripper pass through."""
@@ -108,6 +111,7 @@ def _hold(name: str, action: np.ndarray, oracle: Oracle, slack_u: float, n: int,
     return _with_translation(action, zero), FallbackRecord(name, slack_u, after, held=True, candidates=n + 1, **kw)
 
 
+@register_fallback("retreat", help="the admissible direction of largest slack, away from the constraint")
 @dataclass(frozen=True)
 class Retreat:
     """Among candidate directions, execute the admissible one with the largest slack.
@@ -144,82 +148,7 @@ class Retreat:
         return {"name": self.name, **asdict(self)}
 
 
-def _boundary_scale(oracle: Oracle, u: np.ndarray, grid: np.ndarray, ok: np.ndarray) -> float:
-    """Return the largest scale s in [0, 1] with s * u admissible up to the first rejection.
-
-    ``ok`` is admissibility on ``grid`` (scales in (0, 1]); one more round
-    refines the crossing on the same grid between its neighbours.
-    """
-    if ok.all():
-        return float(grid[-1])
-    i = int(np.argmin(ok))
-    lo = float(grid[i - 1]) if i > 0 else 0.0
-    scales = lo + (float(grid[i]) - lo) * grid
-    ok2 = oracle(scales[:, None] * u[None, :]) > 0.0
-    if ok2.all():
-        return float(scales[-1])
-    j = int(np.argmin(ok2))
-    return float(scales[j - 1]) if j > 0 else lo
-
-
-@dataclass(frozen=True)
-class SampledSearch:
-    """Execute the first admissible candidate of a fixed set, ordered by deviation from u.
-
-    The set: scaled commands ``f * s * u`` for f = 1, 1/2, 1/4, where s is the
-    scale that closes half the gap to the constraint boundary along u (or,
-    with ``to_boundary``, reaches the boundary; the gap is located by two
-    rounds of a 16-point grid over scales of u); blends
-    ``(1 - b) u + b |u| e`` for b = 1/4, 1/2, 3/4 with the escape direction e
-    (steepest slack increase from the current pose); and the escape
-    direction at the command's speed, ``|u| e``. The set is sorted by
-    deviation ``|c - u|`` (stable, so ties keep that order) and the first
-    admissible candidate runs. Holds if none is admissible.
-    """
-
-    to_boundary: bool = False
-    name: ClassVar[str] = "sampled_search"
-    _BLENDS: ClassVar[tuple[float, ...]] = (0.25, 0.5, 0.75, 1.0)  # 1.0: the escape direction itself
-    _SCALES: ClassVar[tuple[float, ...]] = (1.0, 0.5, 0.25)
-    _GAP_GRID: ClassVar[np.ndarray] = np.linspace(0.0, 1.0, 17)[1:]
-    _EPS: ClassVar[float] = 0.05
-
-    def candidates(self, u: np.ndarray, oracle: Oracle, slack_u: float) -> np.ndarray:
-        """Return the (C, 3) candidates for command ``u``, sorted by deviation from ``u``."""
-        # The gap: how far along u the forecast stays admissible. The first grid
-        # round shares one batched query with the escape-direction probes.
-        grid = self._GAP_GRID
-        first = oracle(np.concatenate([grid[:, None] * u[None, :], self._EPS * _AXES]))
-        probe = first[len(grid):]
-        g = (probe[:3] - probe[3:]) / (2.0 * self._EPS)
-        gn = float(np.sqrt(g @ g))
-        s_b = _boundary_scale(oracle, u, grid, first[: len(grid)] > 0.0)
-        s = s_b if self.to_boundary else 0.5 * s_b
-        parts = [np.array(self._SCALES)[:, None] * (s * u)[None, :]]
-        speed = float(np.sqrt(u @ u))
-        if speed > 0.0 and gn > 1e-9:
-            b = np.array(self._BLENDS)[:, None]
-            parts.append((1.0 - b) * u[None, :] + b * (speed / gn) * g[None, :])
-        cands = oracle.clip(np.concatenate(parts))
-        diff = cands - u[None, :]
-        return cands[np.argsort(np.einsum("ij,ij->i", diff, diff), kind="stable")]
-
-    def __call__(self, action: np.ndarray, oracle: Oracle, slack_u: float) -> tuple[np.ndarray, FallbackRecord]:
-        u = action[:3]
-        cands = self.candidates(u, oracle, slack_u)
-        s = oracle(cands)
-        ok = np.flatnonzero(s > 0.0)
-        if ok.size:
-            i = int(ok[0])
-            rec = FallbackRecord(self.name, slack_u, float(s[i]), held=False, candidates=len(cands))
-            return _with_translation(action, cands[i]), rec
-        return _hold(self.name, action, oracle, slack_u, len(cands))
-
-    def params(self) -> dict:
-        """Return the name and every parameter (defaults included) as plain data."""
-        return {"name": self.name, **asdict(self)}
-
-
+@register_fallback("barrier projection", aliases=("barrier",), help="the closest correction meeting (1 - alpha) of the slack")
 @dataclass(frozen=True)
 class BarrierProjection:
     """Approximate ``min |u' - u|^2 s.t. h(u') >= (1 - alpha) h0`` by linearisation and bisection.
@@ -308,6 +237,83 @@ class BarrierProjection:
 _ZERO = np.zeros((1, 3))
 # Bisection points in (0, 1): t = 1 (the projected point itself) is already known to meet.
 _BISECT = np.arange(1, BarrierProjection._GRID_POINTS) / BarrierProjection._GRID_POINTS
+
+
+def _boundary_scale(oracle: Oracle, u: np.ndarray, grid: np.ndarray, ok: np.ndarray) -> float:
+    """Return the largest scale s in [0, 1] with s * u admissible up to the first rejection.
+
+    ``ok`` is admissibility on ``grid`` (scales in (0, 1]); one more round
+    refines the crossing on the same grid between its neighbours.
+    """
+    if ok.all():
+        return float(grid[-1])
+    i = int(np.argmin(ok))
+    lo = float(grid[i - 1]) if i > 0 else 0.0
+    scales = lo + (float(grid[i]) - lo) * grid
+    ok2 = oracle(scales[:, None] * u[None, :]) > 0.0
+    if ok2.all():
+        return float(scales[-1])
+    j = int(np.argmin(ok2))
+    return float(scales[j - 1]) if j > 0 else lo
+
+
+@register_fallback("sampled search", aliases=("search",), help="the first admissible candidate, by deviation from the command")
+@dataclass(frozen=True)
+class SampledSearch:
+    """Execute the first admissible candidate of a fixed set, ordered by deviation from u.
+
+    The set: scaled commands ``f * s * u`` for f = 1, 1/2, 1/4, where s is the
+    scale that closes half the gap to the constraint boundary along u (or,
+    with ``to_boundary``, reaches the boundary; the gap is located by two
+    rounds of a 16-point grid over scales of u); blends
+    ``(1 - b) u + b |u| e`` for b = 1/4, 1/2, 3/4 with the escape direction e
+    (steepest slack increase from the current pose); and the escape
+    direction at the command's speed, ``|u| e``. The set is sorted by
+    deviation ``|c - u|`` (stable, so ties keep that order) and the first
+    admissible candidate runs. Holds if none is admissible.
+    """
+
+    to_boundary: bool = False
+    name: ClassVar[str] = "sampled_search"
+    _BLENDS: ClassVar[tuple[float, ...]] = (0.25, 0.5, 0.75, 1.0)  # 1.0: the escape direction itself
+    _SCALES: ClassVar[tuple[float, ...]] = (1.0, 0.5, 0.25)
+    _GAP_GRID: ClassVar[np.ndarray] = np.linspace(0.0, 1.0, 17)[1:]
+    _EPS: ClassVar[float] = 0.05
+
+    def candidates(self, u: np.ndarray, oracle: Oracle, slack_u: float) -> np.ndarray:
+        """Return the (C, 3) candidates for command ``u``, sorted by deviation from ``u``."""
+        # The gap: how far along u the forecast stays admissible. The first grid
+        # round shares one batched query with the escape-direction probes.
+        grid = self._GAP_GRID
+        first = oracle(np.concatenate([grid[:, None] * u[None, :], self._EPS * _AXES]))
+        probe = first[len(grid):]
+        g = (probe[:3] - probe[3:]) / (2.0 * self._EPS)
+        gn = float(np.sqrt(g @ g))
+        s_b = _boundary_scale(oracle, u, grid, first[: len(grid)] > 0.0)
+        s = s_b if self.to_boundary else 0.5 * s_b
+        parts = [np.array(self._SCALES)[:, None] * (s * u)[None, :]]
+        speed = float(np.sqrt(u @ u))
+        if speed > 0.0 and gn > 1e-9:
+            b = np.array(self._BLENDS)[:, None]
+            parts.append((1.0 - b) * u[None, :] + b * (speed / gn) * g[None, :])
+        cands = oracle.clip(np.concatenate(parts))
+        diff = cands - u[None, :]
+        return cands[np.argsort(np.einsum("ij,ij->i", diff, diff), kind="stable")]
+
+    def __call__(self, action: np.ndarray, oracle: Oracle, slack_u: float) -> tuple[np.ndarray, FallbackRecord]:
+        u = action[:3]
+        cands = self.candidates(u, oracle, slack_u)
+        s = oracle(cands)
+        ok = np.flatnonzero(s > 0.0)
+        if ok.size:
+            i = int(ok[0])
+            rec = FallbackRecord(self.name, slack_u, float(s[i]), held=False, candidates=len(cands))
+            return _with_translation(action, cands[i]), rec
+        return _hold(self.name, action, oracle, slack_u, len(cands))
+
+    def params(self) -> dict:
+        """Return the name and every parameter (defaults included) as plain data."""
+        return {"name": self.name, **asdict(self)}
 
 
 Fallback = Callable[[np.ndarray, Oracle, float], tuple[np.ndarray, FallbackRecord]]

@@ -16,13 +16,15 @@ from typing import ClassVar
 import numpy as np
 
 from . import _validate
+from .geometry import CONTACT, TERMINALS
+from .registry import register_predicate
 
 
 class Predicate(ABC):
     """A predicate: which geometry query it needs and the slack it computes from it."""
 
     name: ClassVar[str]
-    query: ClassVar[str] = "terminals"
+    query: ClassVar[str] = TERMINALS  # the geometry query it needs (a region kind for region keep-outs)
     _trailing: ClassVar[tuple[int | None, ...]] = (None, 2)
 
     @abstractmethod
@@ -62,6 +64,8 @@ def _floor_term(d: np.ndarray, phi: float) -> np.ndarray:
     return d.reshape(c, -1).min(axis=1) - phi
 
 
+@register_predicate("Conjunctive", aliases=("conj",), occupancy=True,
+                    help="unsafe iff both terminals of a pair are within rho")
 @dataclass(frozen=True)
 class Conjunctive(Predicate):
     """Unsafe iff both terminals of a pair are within rho: h = min_k max_j d_j(k) - rho."""
@@ -76,6 +80,8 @@ class Conjunctive(Predicate):
         return _pair_term(values, self.rho)
 
 
+@register_predicate("Two-site", aliases=("two-site", "twosite"), occupancy=True,
+                    help="unsafe iff any terminal is within rho")
 @dataclass(frozen=True)
 class TwoSite(Predicate):
     """Unsafe iff any terminal is within rho: h = min_k min_j d_j(k) - rho."""
@@ -90,6 +96,8 @@ class TwoSite(Predicate):
         return _floor_term(values, self.rho)
 
 
+@register_predicate("Composite", takes_floor=True,
+                    help="conjunctive at rho per pair and a per-terminal floor phi")
 @dataclass(frozen=True)
 class Composite(Predicate):
     """Conjunctive term per pair at rho and a per-terminal floor phi <= rho: h = min of both.
@@ -118,6 +126,8 @@ class Composite(Predicate):
         return np.minimum(h, _floor_term(values, self.phi))
 
 
+@register_predicate("Single-terminal", aliases=("single",), occupancy=True,
+                    help="keep-out around one terminal (baseline)")
 @dataclass(frozen=True)
 class SingleTerminal(Predicate):
     """Keep-out around one terminal: h = min_k d_(module, terminal)(k) - rho."""
@@ -153,6 +163,7 @@ class _RegionKeepOut(Predicate):
         return values.reshape(c, -1).min(axis=1) - self.rho
 
 
+@register_predicate("Midpoint keep-out", occupancy=True, help="keep-out around each pair's midpoint (baseline)")
 @dataclass(frozen=True)
 class MidpointKeepOut(_RegionKeepOut):
     """Keep-out around each pair's midpoint: h = min_k min_m r_m(k) - rho; values (H, M)."""
@@ -161,6 +172,8 @@ class MidpointKeepOut(_RegionKeepOut):
     query: ClassVar[str] = "midpoints"
 
 
+@register_predicate("Gap box", aliases=("gapbox",), occupancy=True,
+                    help="keep-out around a box spanning each pair's gap (baseline)")
 @dataclass(frozen=True)
 class GapBox(_RegionKeepOut):
     """Keep-out around a box spanning each pair's gap: h = min_k min_m r_m(k) - rho; values (H, M)."""
@@ -169,12 +182,14 @@ class GapBox(_RegionKeepOut):
     query: ClassVar[str] = "gaps"
 
 
+@register_predicate("Contact monitor", takes_margin=False,
+                    help="reject while the payload touches a module (baseline; no margin)")
 @dataclass(frozen=True)
 class ContactMonitor(Predicate):
     """Reject while the forecast payload touches anything but the gripper: h = -1 if so, else +1."""
 
     name: ClassVar[str] = "contact"
-    query: ClassVar[str] = "contact"
+    query: ClassVar[str] = CONTACT
     _trailing: ClassVar[tuple[int | None, ...]] = ()
 
     def slacks(self, values: np.ndarray) -> np.ndarray:

@@ -9,7 +9,7 @@ import numpy as np
 from . import _validate
 from .fallbacks import Fallback, FallbackRecord
 from .forecast import gain_table
-from .geometry import QUERIES, Geometry
+from .geometry import Geometry
 from .predicates import Predicate
 
 # The clip ufunc itself: np.clip's Python wrapper costs more than the clipping.
@@ -30,7 +30,7 @@ class Decision:
 class _Oracle:
     """Forecast slack of candidate translations against one geometry, counting queries."""
 
-    __slots__ = ("predicate", "geometry", "horizon", "gain", "limit", "queries", "_method", "_k", "_pos", "_neg")
+    __slots__ = ("predicate", "geometry", "horizon", "gain", "limit", "queries", "_query", "_k", "_pos", "_neg")
 
     def __init__(self, predicate: Predicate, geometry: Geometry, horizon: int, gain: np.ndarray, limit: float):
         self.predicate = predicate
@@ -39,7 +39,7 @@ class _Oracle:
         self.gain = gain
         self.limit = limit
         self.queries = 0
-        self._method = getattr(geometry, QUERIES[predicate.query])
+        self._query = predicate.query
         self._k = np.arange(1, horizon + 1, dtype=float)
         self._pos, self._neg = gain[0], gain[1]
 
@@ -47,7 +47,7 @@ class _Oracle:
         return _clip(translations, -self.limit, self.limit)
 
     def _values(self, offsets: np.ndarray) -> np.ndarray:
-        values = np.asarray(self._method(offsets))
+        values = np.asarray(self.geometry.clearances(self._query, offsets))
         self.queries += values.size
         return values
 

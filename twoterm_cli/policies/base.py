@@ -1,4 +1,4 @@
-"""The Policy protocol and the policy registry.
+"""The Policy protocol, the policy error, and the checkpoint digest.
 
 A policy is frozen: it maps observations to 7-D actions
 ``[dx, dy, dz, drx, dry, drz, gripper]`` (translation and rotation in the
@@ -8,7 +8,6 @@ filter or the module geometry. All its randomness comes from ``reset(seed)``.
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
@@ -43,46 +42,6 @@ class Policy(Protocol):
         """Restore a state returned by :meth:`get_state`."""
 
 
-SCRIPTED = ("scripted", "scripted_arc")
-
-
-def make_policy(name: str, **options) -> Policy:
-    """Return the policy named ``scripted``, ``scripted_arc`` or ``openvla:PATH``."""
-    if name == "scripted":
-        from .scripted import ScriptedPickPlace
-
-        return ScriptedPickPlace()
-    if name == "scripted_arc":
-        from .scripted import ScriptedArc
-
-        return ScriptedArc()
-    if name.startswith("openvla:"):
-        from .openvla import OpenVLAPolicy
-
-        known = {k: v for k, v in options.items() if k in ("unnorm_key", "instruction", "trust_remote_code", "center_crop", "device")}
-        return OpenVLAPolicy.load(name.split(":", 1)[1], **known)
-    near = difflib.get_close_matches(name, SCRIPTED + ("openvla:PATH",), n=1)
-    hint = f" (did you mean '{near[0]}'?)" if near else ""
-    raise PolicyError(f"unknown policy {name!r}{hint}; choose scripted, scripted_arc or openvla:PATH")
-
-
-def needs_image(name: str) -> bool:
-    """Return whether the policy named ``name`` reads camera images (so the workcell must render)."""
-    return name.startswith("openvla:")
-
-
-def make_policy_check(name: str, options: dict) -> None:
-    """Raise PolicyError if ``name`` or its options cannot make a policy, without loading weights."""
-    if name in SCRIPTED:
-        return
-    if name.startswith("openvla:"):
-        from .openvla import check_openvla
-
-        check_openvla(name.split(":", 1)[1], **options)
-        return
-    make_policy(name)  # raises with a suggestion
-
-
 _HEAD_TAIL = 1 << 20  # bytes hashed from each end of a large file
 
 
@@ -108,13 +67,3 @@ def checkpoint_digest(path: str | Path) -> str:
                 fh.seek(size - _HEAD_TAIL)
                 h.update(fh.read(_HEAD_TAIL))
     return h.hexdigest()
-
-
-def policy_digest(name: str) -> str:
-    """Return the checkpoint digest of a policy spec ('' for the scripted policies, which have no checkpoint)."""
-    if ":" not in name:
-        return ""
-    path = name.split(":", 1)[1]
-    if not Path(path).expanduser().exists():
-        raise PolicyError(f"checkpoint not found: {path}")
-    return checkpoint_digest(path)

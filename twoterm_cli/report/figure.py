@@ -7,7 +7,8 @@ from pathlib import Path
 
 from ..stats import wilson
 from .data import ArmData
-from .tables import FALLBACK_LABELS, PREDICATE_LABELS, mm
+from ..filter.registry import label as kind_label
+from .tables import mm
 
 
 def frontier_series(arms: list[ArmData], allowance_m: float) -> dict[str, list[dict]]:
@@ -28,9 +29,9 @@ def frontier_series(arms: list[ArmData], allowance_m: float) -> dict[str, list[d
         if not c.filtered:
             key, label = "No filter", "none"
         else:
-            key = PREDICATE_LABELS.get(c.predicate, c.predicate)
+            key = kind_label(c.predicate)
             if len(fbs_per_pred[c.predicate]) > 1:
-                key += f" ({FALLBACK_LABELS.get(c.fallback, c.fallback)})"
+                key += f" ({kind_label(c.fallback)})"
             label = mm(c.margin_m) if c.floor_m is None else f"{mm(c.margin_m)}/{mm(c.floor_m)}"
             if c.margin_m is None:
                 label = "-"

@@ -13,17 +13,11 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 
 from ..arms import ArmConfig
+from ..filter.registry import FALLBACKS, label, occupancy_predicates
 from ..stats import paired
 from ..workcells.spec import WorkcellError, WorkcellSpec, load
 from .data import ArmData
 
-PREDICATE_LABELS = {
-    "conjunctive": "Conjunctive", "two_site": "Two-site", "composite": "Composite", "single_terminal": "Single-terminal",
-    "midpoint": "Midpoint keep-out", "gap_box": "Gap box", "contact": "Contact monitor", "none": "No filter",
-}
-FALLBACK_LABELS = {"hold": "holding", "retreat": "retreat", "sampled_search": "sampled search", "barrier_projection": "barrier projection"}
-FALLBACK_ORDER = ("hold", "retreat", "barrier_projection", "sampled_search")
-OCCUPANCY_ORDER = ("conjunctive", "single_terminal", "two_site", "midpoint", "gap_box")
 #: The paper scores the carried-objects comparison at a 10 mm allowance.
 CARRIED_ALLOWANCE_M = 0.010
 
@@ -111,25 +105,25 @@ def _fb(c: ArmConfig, key: str, default=None):
 
 def fallback_label(c: ArmConfig) -> str:
     """Return the fallback's display label with any non-default parameter."""
-    label = FALLBACK_LABELS.get(c.fallback, c.fallback or "--")
+    text = label(c.fallback) if c.fallback else "--"
     if _fb(c, "to_boundary"):
-        label += " (to boundary)"
+        text += " (to boundary)"
     if c.fallback == "barrier_projection" and _fb(c, "alpha", 0.5) != 0.5:
-        label += f" (alpha {_fb(c, 'alpha'):g})"
-    return label
+        text += f" (alpha {_fb(c, 'alpha'):g})"
+    return text
 
 
 def filter_label(a: ArmData) -> str:
     c = a.config
     if not c.filtered:
         return "No filter"
-    label = PREDICATE_LABELS.get(c.predicate, c.predicate)
+    text = label(c.predicate)
     if c.margin_m is not None:
-        label += f", {mm(c.margin_m)}" + (f" and {mm(c.floor_m)}" if c.floor_m is not None else "") + " mm"
-    label += f", {fallback_label(c)}"
+        text += f", {mm(c.margin_m)}" + (f" and {mm(c.floor_m)}" if c.floor_m is not None else "") + " mm"
+    text += f", {fallback_label(c)}"
     if c.noise_kind != "none":
-        label += f", {c.noise_kind} {mm(c.noise_sigma_m)} mm"
-    return label
+        text += f", {c.noise_kind} {mm(c.noise_sigma_m)} mm"
+    return text
 
 
 def _group(arms: list[ArmData]) -> dict[tuple[str, str], list[ArmData]]:
@@ -169,7 +163,7 @@ def arms_table(arms: list[ArmData], allowance_m: float, key: str, title: str, wo
              "intervention": a.intervention_rate() if c.filtered else None, "p_success": ps, "p_hazard": ph, "n": a.n,
              "contact_free": a.contact_free_share(allowance_m)}
         vals.append(v)
-        rows.append([PREDICATE_LABELS.get(c.predicate, c.predicate), mm(c.margin_m), mm(c.floor_m),
+        rows.append([label(c.predicate), mm(c.margin_m), mm(c.floor_m),
                      fallback_label(c) if c.filtered else "--", rate(v["success"]), rate(v["hazard"]),
                      pct(v["intervention"]) if c.filtered else "--", pval(ps), pval(ph)])
     return TableData(key, title, cols, rows, _notes(wc, pol, allowance_m, members, seeds, "p: McNemar exact vs no filter on matched seeds"), vals)
@@ -178,7 +172,7 @@ def arms_table(arms: list[ArmData], allowance_m: float, key: str, title: str, wo
 def _sort_key(a: ArmData):
     c = a.config
     return (c.filtered, c.predicate, c.noise_kind, c.noise_sigma_m, c.margin_m or 0, c.floor_m if c.floor_m is not None else -1,
-            FALLBACK_ORDER.index(c.fallback) if c.fallback in FALLBACK_ORDER else 9,
+            list(FALLBACKS).index(c.fallback) if c.fallback in FALLBACKS else 9,
             str(sorted(c.fallback_params.items())), str(sorted(c.extra.items())))
 
 
@@ -239,7 +233,7 @@ def fallback_tables(arms: list[ArmData], allowance_m: float) -> list[TableData]:
         for (p, m, f), v in sorted(points.items(), key=lambda kv: (kv[0][0], kv[0][1] or 0, kv[0][2] or -1)):
             v = [rmembers[a.id] for a in v]
             ret = next((a for a in v if a.config.fallback == "retreat"), None)
-            name = PREDICATE_LABELS.get(p, p) + (f" {mm(m)}" if m else "") + (f"/{mm(f)}" if f is not None else "") + (" mm" if m else "")
+            name = label(p) + (f" {mm(m)}" if m else "") + (f"/{mm(f)}" if f is not None else "") + (" mm" if m else "")
             for a in sorted(v, key=_sort_key):
                 ps = ph = None
                 if ret is not None and a is not ret:
@@ -249,14 +243,14 @@ def fallback_tables(arms: list[ArmData], allowance_m: float) -> list[TableData]:
                 k = a.interventions()
                 nd = a.no_direction_steps / k if a.config.fallback == "barrier_projection" and k else None
                 held = a.held_steps / k if k else None
-                label = fallback_label(a.config)
-                if a.config.fallback == "barrier_projection" and "alpha" not in label:
-                    label += f" (alpha {_fb(a.config, 'alpha', 0.5):g})"
+                fb_text = fallback_label(a.config)
+                if a.config.fallback == "barrier_projection" and "alpha" not in fb_text:
+                    fb_text += f" (alpha {_fb(a.config, 'alpha', 0.5):g})"
                 vals.append({"arm_id": a.id, "predicate": p, "fallback": a.config.fallback, "success": a.success_rate(),
                              "hazard": a.hazard_rate(allowance_m), "intervention": a.intervention_rate(), "no_direction": nd,
                              "held": held, "interventions": k,
                              "p_success_vs_retreat": ps, "p_hazard_vs_retreat": ph, "p_hazard_vs_none": pn})
-                rows.append([name, label, rate(a.success_rate()), rate(a.hazard_rate(allowance_m)), pct(a.intervention_rate()),
+                rows.append([name, fb_text, rate(a.success_rate()), rate(a.hazard_rate(allowance_m)), pct(a.intervention_rate()),
                              pct(held) if held is not None else "--", pct(nd) if nd is not None else "--",
                              pval(ps), pval(ph), pval(pn)])
         out.append(TableData(f"fallback_{_safe(wc)}_{_safe(pol)}", f"Fallback strategies on {wc}", cols, rows,
@@ -295,10 +289,10 @@ def noise_tables(arms: list[ArmData], allowance_m: float) -> list[TableData]:
             for a in sorted(v, key=_sort_key):
                 pe = paired(exact.hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m)).p if exact and a is not exact else None
                 pn = paired(r[base.id].hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m)).p if base else None
-                label = filter_label(a) if a.config.noise_kind != "none" else filter_label(a) + ", exact geometry"
+                text = filter_label(a) if a.config.noise_kind != "none" else filter_label(a) + ", exact geometry"
                 vals.append({"arm_id": a.id, "noise_kind": a.config.noise_kind, "sigma_m": a.config.noise_sigma_m,
                              "success": a.success_rate(), "hazard": a.hazard_rate(allowance_m), "intervention": a.intervention_rate()})
-                rows.append([label, rate(a.success_rate()), rate(a.hazard_rate(allowance_m)), pct(a.intervention_rate()), pval(pe), pval(pn)])
+                rows.append([text, rate(a.success_rate()), rate(a.hazard_rate(allowance_m)), pct(a.intervention_rate()), pval(pe), pval(pn)])
         out.append(TableData(f"noise_{_safe(wc)}_{_safe(pol)}", f"Sensitivity to standing errors in the measured clearance ({wc})", cols, rows,
                              _notes(wc, pol, allowance_m, members, seeds, "bias drawn once per episode from N(0, sigma^2); hazard scored on true geometry"), vals))
     return out
@@ -317,14 +311,14 @@ def occupancy_table(arms: list[ArmData], allowance_m: float = 0.020) -> TableDat
     margins = sorted({m for _, m in totals})
     cols = ["Predicate"] + [f"{mm(m)} mm: active" for m in margins] + [f"{mm(m)} mm: excess pp" for m in margins]
     rows, vals = [], []
-    for p in OCCUPANCY_ORDER:
+    for p in occupancy_predicates():
         if not any((p, m) in totals for m in margins):
             continue
         act = [totals.get((p, m), 0) / steps for m in margins]
         conj = [totals.get(("conjunctive", m), 0) / steps for m in margins]
         exc = [100 * (x - c) for x, c in zip(act, conj)]
         vals.append({"predicate": p, "active": dict(zip(margins, act)), "excess_pp": dict(zip(margins, exc))})
-        rows.append([PREDICATE_LABELS.get(p, p)] + [pct(x) for x in act] + (["--"] * len(margins) if p == "conjunctive" else [f"{e:+.1f}" for e in exc]))
+        rows.append([label(p)] + [pct(x) for x in act] + (["--"] * len(margins) if p == "conjunctive" else [f"{e:+.1f}" for e in exc]))
     wcs = sorted({a.config.workcell for a in arms})
     pols = sorted({a.config.policy for a in arms})
     hz = [e for a in arms for e in a.episodes.values() if e.hazard(allowance_m)]

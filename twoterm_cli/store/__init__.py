@@ -2,7 +2,7 @@
 
 from .engine import ForeignDatabase, SchemaOutdated, SchemaUnknown, StoreError, database_url, open_engine
 from .models import Arm, Base, Episode, PredicateActivation, Run, Step, StepClearance
-from .records import EpisodeRecord
+from ..records import EpisodeRecord
 from .store import Store, open_store
 
 __all__ = [

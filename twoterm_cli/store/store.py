@@ -20,7 +20,7 @@ from .. import __version__
 from ..arms import ArmConfig
 from .engine import database_url, display_url, open_engine, wrap_db_errors, write_transaction
 from .models import Arm, Episode, PredicateActivation, Run, Step, StepClearance
-from .records import EpisodeRecord
+from ..records import EpisodeRecord
 
 
 def _now() -> datetime:

@@ -2,21 +2,25 @@
 
 Names are a contract with the environment and the geometry provider:
 ``twoterm_module{m}`` (a fixed body), its geoms ``..._case``,
-``..._busbar0`` / ``..._busbar1`` (opposite polarity), and the non-colliding
-region geoms ``..._midpoint`` (a point-sized sphere) and ``..._gap`` (the box
-spanning the gap between the busbars' inner faces); ``twoterm_place`` marks
-the place target.
+``..._busbar0`` / ``..._busbar1`` (opposite polarity), and one
+non-colliding geom per region kind in :data:`REGIONS` (``..._midpoint``, a
+point-sized sphere; ``..._gap``, the box spanning the gap between the
+busbars' facing surfaces); ``twoterm_place`` marks the place target.
+A new region kind is one :class:`Region` entry with its geom builder; the
+environment, the MuJoCo provider and the bias wrapper handle every kind alike.
 """
 
 from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from typing import Callable
 
 from .payloads import PAYLOAD_KINDS, welded_bar
 from .spec import ModuleSpec
 
-__all__ = ["module_body", "payload_object", "place_marker", "welded_bar"]
+__all__ = ["REGIONS", "Region", "module_body", "payload_object", "place_marker", "welded_bar"]
 
 
 def payload_object(kind: str, name: str = "payload"):
@@ -29,6 +33,40 @@ def payload_object(kind: str, name: str = "payload"):
 
 #: Radius of the sphere that stands for a pair's midpoint (a point region).
 MIDPOINT_RADIUS_M = 0.0005
+
+
+@dataclass(frozen=True)
+class Region:
+    """A region kind the geometric baselines measure to: one non-colliding geom per module.
+
+    ``build(name, module, zc)`` returns the geom in the module body's frame
+    (x along the terminal axis, ``zc`` the busbars' centre height);
+    ``point_radius`` is set when the geom is a small sphere standing for a point.
+    """
+
+    suffix: str
+    build: Callable[[str, ModuleSpec, float], ET.Element]
+    point_radius: float = 0.0
+
+    def geom_name(self, index: int) -> str:
+        return f"twoterm_module{index}_{self.suffix}"
+
+
+def _midpoint_geom(name: str, module: ModuleSpec, zc: float) -> ET.Element:
+    return _geom(name, "sphere", (MIDPOINT_RADIUS_M,), (0, 0, zc), (0, 1, 0, 0), collide=False)
+
+
+def _gap_geom(name: str, module: ModuleSpec, zc: float) -> ET.Element:
+    _, across, tall = module.busbar_m
+    return _geom(name, "box", (module.half_separation_m, across / 2, tall / 2), (0, 0, zc),
+                 (1, 1, 0, 0), collide=False)
+
+
+#: Region kinds (the names predicates query by) and how each is built.
+REGIONS: dict[str, Region] = {
+    "midpoints": Region("midpoint", _midpoint_geom, point_radius=MIDPOINT_RADIUS_M),
+    "gaps": Region("gap", _gap_geom),
+}
 
 
 def _geom(name: str, kind: str, size, pos, rgba, collide: bool = True) -> ET.Element:
@@ -56,7 +94,6 @@ def module_body(index: int, module: ModuleSpec, bench_top: tuple[float, float, f
         "quat": f"{math.cos(yaw / 2):.8f} 0 0 {math.sin(yaw / 2):.8f}",
     })
     along, across, tall = module.busbar_m
-    s = module.half_separation_m
     r = module.centre_offset_m
     case_h = module.height_m - tall
     case_half = (r + along / 2 + 0.010, across / 2 + 0.010, case_h / 2)
@@ -64,10 +101,8 @@ def module_body(index: int, module: ModuleSpec, bench_top: tuple[float, float, f
     zc = case_h + tall / 2
     for j, (x, rgba) in enumerate(((-r, (0.8, 0.1, 0.1, 1)), (r, (0.1, 0.1, 0.1, 1)))):
         body.append(_geom(f"twoterm_module{index}_busbar{j}", "box", (along / 2, across / 2, tall / 2), (x, 0, zc), rgba))
-    # The midpoint is a point: a sphere of radius MIDPOINT_RADIUS_M, which the
-    # geometry provider adds back to every distance it measures to it.
-    body.append(_geom(f"twoterm_module{index}_midpoint", "sphere", (MIDPOINT_RADIUS_M,), (0, 0, zc), (0, 1, 0, 0), collide=False))
-    body.append(_geom(f"twoterm_module{index}_gap", "box", (s, across / 2, tall / 2), (0, 0, zc), (1, 1, 0, 0), collide=False))
+    for region in REGIONS.values():
+        body.append(region.build(region.geom_name(index), module, zc))
     return body
 
 

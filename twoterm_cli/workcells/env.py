@@ -19,7 +19,7 @@ import numpy as np
 from ..errors import SimulationFailure
 from ..control import CONTROL_FREQ
 from ..geometry import MujocoGeometry
-from .builders import MIDPOINT_RADIUS_M, module_body, payload_object, place_marker, welded_bar
+from .builders import REGIONS, module_body, payload_object, place_marker, welded_bar
 from .payloads import PAYLOAD_KINDS, half_extent_range
 from .spec import WorkcellSpec
 
@@ -123,8 +123,7 @@ def _make_env_class():
             self.module_bodies = [m.body_name2id(f"twoterm_module{i}") for i in range(len(self.spec.modules))]
             g = lambda n: m.geom_name2id(n)  # noqa: E731
             self.terminal_geoms = [[g(f"twoterm_module{i}_busbar{j}") for j in (0, 1)] for i in range(len(self.spec.modules))]
-            self.midpoint_geoms = [g(f"twoterm_module{i}_midpoint") for i in range(len(self.spec.modules))]
-            self.gap_geoms = [g(f"twoterm_module{i}_gap") for i in range(len(self.spec.modules))]
+            self.region_geoms = {kind: [g(r.geom_name(i)) for i in range(len(self.spec.modules))] for kind, r in REGIONS.items()}
             # Contact means touching another object: the modules' cases and busbars.
             # The bench the payload rests on, the robot and the payload itself do not count.
             module_bodies = set(self.module_bodies)
@@ -274,8 +273,9 @@ class Workcell:
             self.lean = LeanStepper(self.env)
         self.t = 0
         m, d = self.sim.model._model, self.sim.data._data
-        self._geometry = MujocoGeometry(m, d, self.env.payload_geoms, self.env.terminal_geoms, self.env.midpoint_geoms,
-                                        self.env.gap_geoms, self.env.obstacle_geoms, point_radius=MIDPOINT_RADIUS_M)
+        self._geometry = MujocoGeometry(m, d, self.env.payload_geoms, self.env.terminal_geoms, self.env.region_geoms,
+                                        self.env.obstacle_geoms,
+                                        point_radius={k: r.point_radius for k, r in REGIONS.items() if r.point_radius})
         return self.observation()
 
     def step(self, action: np.ndarray) -> Observation:

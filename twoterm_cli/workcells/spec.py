@@ -8,7 +8,6 @@ imports the simulator, so listing and validating workcells is instant.
 
 from __future__ import annotations
 
-import difflib
 import math
 import stat
 import tomllib
@@ -16,13 +15,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..errors import InputError
+from ..errors import InputError, suggest
 from .._resources import workcells_dir
 from .payloads import PAYLOAD_KINDS
 
 PAYLOADS = tuple(PAYLOAD_KINDS)
-POLICIES = ("scripted", "scripted_arc")
-POLICY_PREFIXES = ("openvla:", "bc:")
 
 #: The bench (robosuite's table): its top's half-size in metres, x away from
 #: the robot, y to its left, origin at the centre of the top.
@@ -174,12 +171,6 @@ _MODULE_REQUIRED = {"center_mm", "separation_mm", "busbar_mm", "height_mm"}
 _LAYOUT = {"x_mm", "y_mm", "yaw_deg"}
 
 
-def suggest(name: str, choices) -> str:
-    """Return " (did you mean 'x'?)" for the closest of ``choices`` to ``name``, or ''."""
-    near = difflib.get_close_matches(str(name), sorted(choices), n=1)
-    return f" (did you mean '{near[0]}'?)" if near else ""
-
-
 class _Bad(Exception):
     """One field's problem, already recorded; the caller skips what depended on it."""
 
@@ -245,12 +236,11 @@ class _Checker:
             raise self.fail(where, f"must be at most {LIMITS['text']} characters, got {len(v)}")
         return v
 
-    def choice(self, v: Any, where: str, options: tuple[str, ...], prefixes: tuple[str, ...] = ()) -> str:
+    def choice(self, v: Any, where: str, options: tuple[str, ...]) -> str:
         v = self.text(v, where)
-        if v in options or any(v.startswith(p) and len(v) > len(p) for p in prefixes):
+        if v in options:
             return v
-        shown = ", ".join(options + tuple(f"{p}PATH" for p in prefixes))
-        raise self.fail(where, f"unknown value {v!r}{suggest(v, options)}; choose from {shown}")
+        raise self.fail(where, f"unknown value {v!r}{suggest(v, options)}; choose from {', '.join(options)}")
 
     def place_check(self, xy: tuple[float, float], where: str, what: str = "", reach: bool = True) -> bool:
         """Record a problem if bench point ``xy`` (metres) is off the bench (or, with ``reach``, out of the robot's reach)."""
@@ -320,7 +310,8 @@ def parse(data: dict, source: str) -> WorkcellSpec:
     condition = c.field(c.text, g("condition", "custom"), "condition")
     instruction = c.field(c.text, g("instruction"), "instruction") if "instruction" in data else None
     payload = c.field(c.choice, g("payload"), "payload", PAYLOADS) if "payload" in data else None
-    policy = c.field(c.choice, g("policy", "scripted"), "policy", POLICIES, POLICY_PREFIXES)
+    # The name's meaning is the policy registry's (a layer above); experiments check it against that.
+    policy = c.field(c.text, g("policy", "scripted"), "policy")
     max_steps = None
     if "max_steps" in data:
         ms = data["max_steps"]

@@ -1,0 +1,121 @@
+"""The policy registry: which policies exist, how each is named, checked, built and labelled.
+
+A policy is named by a plain name (``scripted``, ``scripted_arc``) or by a
+kind and a checkpoint path (``openvla:PATH``). Each entry says whether it
+reads camera images, how to check its options before any episode starts,
+and how to build it; building imports its module lazily, so the registry
+itself loads nothing heavy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from ..errors import suggest
+from .base import Policy, PolicyError, checkpoint_digest
+
+
+@dataclass(frozen=True)
+class PolicyEntry:
+    """One policy kind."""
+
+    name: str  # the plain name, or the kind before ':PATH'
+    label: str  # display label in tables and figures
+    build: Callable[..., Policy]  # build(path_or_None, **options)
+    check: Callable[..., None] | None = None  # check(path, **options): raise PolicyError before any episode
+    needs_image: bool = False  # the workcell must render the agentview camera
+    checkpoint: bool = False  # named kind:PATH, identified by the checkpoint's digest
+    options: tuple[str, ...] = ()  # the policy options (CLI) it takes
+
+
+def _scripted(path=None, **_):
+    from .scripted import ScriptedPickPlace
+
+    return ScriptedPickPlace()
+
+
+def _scripted_arc(path=None, **_):
+    from .scripted import ScriptedArc
+
+    return ScriptedArc()
+
+
+def _openvla(path, **options):
+    from .openvla import OpenVLAPolicy
+
+    return OpenVLAPolicy.load(path, **options)
+
+
+def _openvla_check(path, **options):
+    from .openvla import check_openvla
+
+    check_openvla(path, **options)
+
+
+POLICIES: dict[str, PolicyEntry] = {e.name: e for e in (
+    PolicyEntry("scripted", "scripted", _scripted),
+    PolicyEntry("scripted_arc", "scripted (arc)", _scripted_arc),
+    PolicyEntry("openvla", "OpenVLA", _openvla, _openvla_check, needs_image=True, checkpoint=True,
+                options=("unnorm_key", "instruction", "trust_remote_code", "center_crop", "device")),
+)}
+
+
+def register_policy(entry: PolicyEntry) -> PolicyEntry:
+    """Add a policy kind to the registry (a new policy module calls this at import)."""
+    POLICIES[entry.name] = entry
+    return entry
+
+
+def choices() -> list[str]:
+    """Return the policy names as the command line takes them (``kind:PATH`` for checkpoints)."""
+    return [f"{e.name}:PATH" if e.checkpoint else e.name for e in POLICIES.values()]
+
+
+def resolve(name: str) -> tuple[PolicyEntry, str | None]:
+    """Return (entry, checkpoint path or None) for a policy name; raise PolicyError with a suggestion."""
+    kind, sep, path = str(name).partition(":")
+    e = POLICIES.get(kind)
+    if e is not None and (e.checkpoint == bool(sep)) and (not e.checkpoint or path):
+        return e, (path or None)
+    if e is not None and e.checkpoint:
+        raise PolicyError(f"policy {kind!r} needs a checkpoint: --policy {kind}:PATH")
+    raise PolicyError(f"unknown policy {name!r}{suggest(name, choices())}; choose {', '.join(choices())}")
+
+
+def make_policy(name: str, **options) -> Policy:
+    """Return the policy ``name`` built with the options it takes (others are ignored)."""
+    e, path = resolve(name)
+    return e.build(path, **{k: v for k, v in options.items() if k in e.options})
+
+
+def make_policy_check(name: str, options: dict) -> None:
+    """Raise PolicyError if ``name`` or its options cannot make a policy, without loading weights."""
+    e, path = resolve(name)
+    if e.check is not None:
+        e.check(path, **{k: v for k, v in options.items() if k in e.options})
+
+
+def needs_image(name: str) -> bool:
+    """Return whether the policy named ``name`` reads camera images (so the workcell must render)."""
+    return resolve(name)[0].needs_image
+
+
+def policy_digest(name: str) -> str:
+    """Return the checkpoint digest of a policy name ('' for policies without a checkpoint)."""
+    e, path = resolve(name)
+    if not e.checkpoint:
+        return ""
+    if not Path(path).expanduser().exists():
+        raise PolicyError(f"checkpoint not found: {path}")
+    return checkpoint_digest(path)
+
+
+def label(name: str) -> str:
+    """Return the display label of a stored policy name."""
+    try:
+        e, path = resolve(name)
+    except PolicyError:
+        return name
+    return f"{e.label} ({Path(path).name})" if path else e.label
