@@ -19,19 +19,12 @@ from .control import FORECAST_GAIN_M
 from .filter import RuntimeFilter, displacements
 from .filter.forecast import gain_table, step_displacement
 from .records import EpisodeRecord
+from .seeds import LAYOUT_STREAM, NOISE_STREAM, episode_rng
 from .sensing import BiasedGeometry, SensingNoise
 from .workcells.env import SimulationError, Workcell
 
-#: Random streams derived from an episode seed (SeedSequence entropy [seed, stream]).
-LAYOUT_STREAM, NOISE_STREAM = 1, 2
-
 #: The payload counts as carried while it is this far above where it started (metres).
 CARRIED_ABOVE_M = 0.010
-
-
-def episode_rng(seed: int, stream: int) -> np.random.Generator:
-    """Return the generator of one named random stream of an episode."""
-    return np.random.default_rng([int(seed), int(stream)])
 
 
 @dataclass

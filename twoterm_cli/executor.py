@@ -22,6 +22,8 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Iterable, Iterator
 
+from threadpoolctl import threadpool_limits
+
 from .arms import ArmConfig
 from .episodes import EpisodeResult, run_episode
 
@@ -139,8 +141,10 @@ def worker_init(parent: int | None = None) -> None:
     # SIGTERM sent to the whole process group).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    # One simulator per process: keep BLAS from oversubscribing the cores.
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    # One simulator per process: keep BLAS from oversubscribing the cores. numpy
+    # is already loaded here (the worker was forked), so the environment
+    # variable would come too late; threadpoolctl limits the loaded pools.
+    threadpool_limits(1)
 
 
 def run_task_in_worker(task: SeedTask) -> list[tuple[ArmConfig, EpisodeResult]]:

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import typer
 
+from .. import __version__
 from . import db as _db
 from . import experiments as _ex
 from . import report as _report
 from . import sql as _sql
 from . import workcells as _workcells
+from .common import APP, AppOptions, DbOption, QuietOption
 
 app = typer.Typer(
     name="twoterm",
@@ -25,14 +29,27 @@ app.add_typer(_db.app, name="db")
 app.command("sql")(_sql.sql)
 
 
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"twoterm {__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _root() -> None:
+def _root(
+    ctx: typer.Context,
+    db: DbOption = None,
+    quiet: QuietOption = False,
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True, metavar="", help="Print the version and exit.")] = False,
+) -> None:
     """twoterm: experiments on predicate, margin and fallback of a runtime filter.
 
     Lengths are millimetres on the command line and in reports, metres in the
-    database (columns named *_m). Every command takes --db PATH|URL (or
-    $TWOTERM_DB; default ./twoterm.db).
+    database (columns named *_m). --db and --quiet work before the command
+    (twoterm --db X frontier) or after it (twoterm frontier --db X).
     """
+    ctx.obj = AppOptions(db=db, quiet=quiet)
+    APP.set(ctx.obj)
 
 
 def main() -> None:

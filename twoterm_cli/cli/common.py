@@ -9,8 +9,10 @@ still turn ``:smile:`` into an emoji).
 
 from __future__ import annotations
 
+import contextvars
 import functools
 import sys
+from dataclasses import dataclass
 from typing import Annotated, Callable, Optional
 
 import typer
@@ -25,14 +27,42 @@ err = Console(stderr=True)
 # Tables go to stdout; when it is a pipe or file, do not squeeze them into 80 columns.
 out = Console(width=None if sys.stdout.isatty() else 200)
 
-#: What a command reports as a one-line error with exit code 2. The last three
-#: are listed until their classes derive from TwotermError's subclasses.
+#: What a command reports as a one-line error with exit code 2.
 EXPECTED_ERRORS = (TwotermError,)
 
 DbOption = Annotated[
     Optional[str],
-    typer.Option("--db", envvar="TWOTERM_DB", help="Results database: a file path or SQLAlchemy URL [default: ./twoterm.db]."),
+    typer.Option("--db", envvar="TWOTERM_DB", metavar="PATH|URL", show_default="./twoterm.db",
+                 help="Results database: a file path or SQLAlchemy URL."),
 ]
+QuietOption = Annotated[bool, typer.Option("--quiet", "-q", metavar="", help="No progress display or notes on stderr.")]
+
+
+@dataclass
+class AppOptions:
+    """The app-wide options (``twoterm --db X --quiet COMMAND``), kept in the root context's ``obj``."""
+
+    db: str | None = None
+    quiet: bool = False
+
+
+#: Set by the root callback for each invocation (the root context's obj holds the same object).
+APP = contextvars.ContextVar("twoterm_app_options", default=AppOptions())
+
+
+def app_options() -> AppOptions:
+    """Return the app-wide options of the running command (defaults outside the CLI)."""
+    return APP.get()
+
+
+def app_db(db: str | None) -> str | None:
+    """Return the command's own --db if given, else the app-wide one (else None: $TWOTERM_DB or ./twoterm.db)."""
+    return db if db is not None else app_options().db
+
+
+def app_quiet(quiet: bool) -> bool:
+    """Return whether the command runs quietly (its own --quiet or the app-wide one)."""
+    return quiet or app_options().quiet
 
 
 def plain(*parts: str | tuple[str, str]) -> Text:

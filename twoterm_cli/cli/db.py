@@ -9,12 +9,9 @@ from rich.table import Table
 from rich.text import Text
 
 from ..store import engine as store_engine
-from .common import DbOption, handles_errors, out, say
+from .common import DbOption, app_db, handles_errors, out, say
 
 app = typer.Typer(help="Create, upgrade and inspect the results database.", no_args_is_help=True)
-
-_TABLES = ("runs", "arms", "episodes", "steps", "step_clearances")
-
 
 @app.command()
 @handles_errors
@@ -23,6 +20,7 @@ def upgrade(
     force: Annotated[bool, typer.Option("--force", help="Add twoterm's tables even to a database that holds other tables.")] = False,
 ) -> None:
     """Migrate the database to this twoterm's schema revision (creating it if new)."""
+    db = app_db(db)
     url = store_engine.database_url(db)
     found = store_engine.probe(url)
     if found.revision is not None and found.revision not in store_engine.known_revisions() and found.twoterm:
@@ -38,24 +36,15 @@ def upgrade(
 @handles_errors
 def info(db: DbOption = None) -> None:
     """Print the database's location, schema revision and row counts per table (it is opened read-only)."""
-    url = store_engine.database_url(db)
-    engine = store_engine.open_engine(db, create=False, check=False, readonly=True)
-    found = store_engine.probe(url)
-    head = store_engine.head_revision()
-    if found.foreign:
-        state = "not a twoterm database"
-    elif found.revision == head:
-        state = "current"
-    elif found.revision in store_engine.known_revisions():
-        state = "needs `twoterm db upgrade`"
-    elif found.revision is None:
-        state = "empty" if found.empty else "no schema revision"
-    else:
-        state = "unknown"
-    t = Table(title=Text(store_engine.display_url(url)), show_header=True)
+    d = store_engine.describe(app_db(db))
+    t = Table(title=Text(d.url), show_header=True)
     t.add_column("table")
     t.add_column("rows", justify="right")
-    for name, n in store_engine.row_counts(engine, _TABLES).items():
+    for name, n in d.rows.items():
         t.add_row(name, "-" if n is None else str(n))
-    say(f"revision: {found.revision or 'none'} (this twoterm: {head}; {state})")
+    say(f"revision: {d.revision or 'none'} (this twoterm: {d.head}; {d.state})")
     out.print(t)
+    steps = d.rows.get("steps")
+    if d.steps_inherited and steps:
+        say(f"steps: {steps} stored, of which {d.steps_inherited} ({100 * d.steps_inherited / steps:.0f}%) were "
+            "inherited from a shared unfiltered trunk rather than simulated")

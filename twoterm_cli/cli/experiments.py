@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
 import signal
 import sys
 import threading
+import typing
 from contextlib import contextmanager
-from typing import Annotated, Iterator, Optional
+from dataclasses import dataclass
+from typing import Annotated, Callable, Iterator, Optional
 
 import typer
 
@@ -15,9 +19,10 @@ from .. import experiments as ex
 from ..errors import InputError
 from ..executor import default_workers
 from ..experiments.commands import pred_needs_margin
+from ..filter import registry
 from ..report import command_tables, load_arms
 from ..store import open_store
-from .common import DbOption, error_line, handles_errors, out, rich_table, say
+from .common import DbOption, QuietOption, app_db, app_quiet, error_line, handles_errors, out, rich_table, say
 from .progress import RichProgress
 
 DEFAULT_MARGINS = "5,10,20,30"
@@ -63,35 +68,101 @@ def _sigterm_as_interrupt() -> Iterator[dict]:
         signal.signal(signal.SIGTERM, previous)
 
 
-Workcell = Annotated[Optional[list[str]], typer.Option("--workcell", "-w", help="Workcell name or TOML path; repeat for several. [default: frontier_bench]")]
-Policy = Annotated[Optional[str], typer.Option("--policy", help="scripted, scripted_arc or openvla:PATH [default: the workcell's own]")]
-Episodes = Annotated[int, typer.Option("--episodes", "-n", help="Matched episodes per arm (paper: 6 runs x 32 = 192).")]
-SeedStart = Annotated[int, typer.Option("--seed-start", help="First episode seed; seeds are seed-start .. seed-start+N-1 for every arm.")]
-Workers = Annotated[Optional[int], typer.Option("--workers", "-j", help="Worker processes [default: the machine's cores].")]
-Allowance = Annotated[float, typer.Option("--allowance", help="Hazard allowance in mm for the printed table.")]
-Horizon = Annotated[int, typer.Option("--horizon", help="Forecast horizon H in control steps.")]
-Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")]
-MaxSteps = Annotated[Optional[int], typer.Option("--max-steps", help="Cap on control steps per episode (below the workcell's own).")]
-UnnormKey = Annotated[Optional[str], typer.Option("--unnorm-key", help="OpenVLA: action un-normalisation key (e.g. libero_object).")]
-Instruction = Annotated[Optional[str], typer.Option("--instruction", help="Task instruction [default: the workcell's].")]
-TrustRemote = Annotated[bool, typer.Option("--trust-remote-code", help="OpenVLA: allow running the checkpoint's own model code.")]
-CenterCrop = Annotated[bool, typer.Option("--center-crop/--no-center-crop", help="OpenVLA: centre crop for checkpoints trained with image augmentation.")]
+_PREDICATES = ", ".join(registry.cli_choices(registry.PREDICATES))
+_FALLBACKS = ", ".join(registry.cli_choices(registry.FALLBACKS))
+_PRED_HELP = f"Predicate: {_PREDICATES} (also {registry.aliases_help(registry.PREDICATES)})."
+_FB_HELP = f"Fallback: {_FALLBACKS} (also {registry.aliases_help(registry.FALLBACKS)})."
 
 
-def _settings(workcell, policy, episodes, seed_start, workers, allowance, horizon, max_steps, unnorm_key, instruction,
-              trust_remote_code, center_crop) -> ex.Settings:
-    opts = tuple((k, v) for k, v in (("unnorm_key", unnorm_key), ("instruction", instruction),
-                                     ("trust_remote_code", trust_remote_code or None), ("center_crop", center_crop or None)) if v is not None)
-    return ex.Settings(workcells=tuple(workcell or ["frontier_bench"]), policy=policy, episodes=episodes, seed_start=seed_start,
-                       workers=default_workers() if workers is None else workers, allowance_m=allowance / 1000.0,
-                       horizon=horizon, max_steps=max_steps, policy_options=opts)
+def _opt(*names: str, help: str, metavar: str = "", **kw):
+    # A short placeholder (or none, for flags) keeps --help readable at 80 columns.
+    return typer.Option(*names, help=help, metavar=metavar, **kw)
 
 
-def _run(plan: ex.Plan, db: str | None, quiet: bool) -> None:
-    store = open_store(db)
+@dataclass
+class ExperimentOptions:
+    """The options every experiment command shares, as the command line gave them (lengths in mm)."""
+
+    workcell: list[str] | None
+    policy: str | None
+    episodes: int
+    seed_start: int
+    workers: int | None
+    db: str | None
+    allowance: float
+    horizon: int
+    quiet: bool
+    max_steps: int | None
+    backend: str
+    no_share: bool
+    unnorm_key: str | None
+    instruction: str | None
+    trust_remote_code: bool
+    center_crop: bool
+
+    def settings(self, default_workcells: tuple[str, ...] = ("frontier_bench",)) -> ex.Settings:
+        """Return the library's settings for these options."""
+        opts = tuple((k, v) for k, v in (("unnorm_key", self.unnorm_key), ("instruction", self.instruction),
+                                         ("trust_remote_code", self.trust_remote_code or None),
+                                         ("center_crop", self.center_crop or None)) if v is not None)
+        return ex.Settings(workcells=tuple(self.workcell or default_workcells), policy=self.policy, episodes=self.episodes,
+                           seed_start=self.seed_start, workers=default_workers() if self.workers is None else self.workers,
+                           allowance_m=self.allowance / 1000.0, horizon=self.horizon, max_steps=self.max_steps,
+                           policy_options=opts, backend=self.backend, share=not self.no_share)
+
+
+#: (name, annotation, default) of the shared options, in the order --help lists them.
+_SHARED = [
+    ("workcell", Annotated[Optional[list[str]], _opt("--workcell", "-w", metavar="NAME|PATH", show_default="frontier_bench",
+                                                     help="Workcell name or TOML path; repeat for several.")], None),
+    ("policy", Annotated[Optional[str], _opt("--policy", metavar="NAME", show_default="the workcell's own",
+                                             help="scripted, scripted_arc or openvla:PATH.")], None),
+    ("episodes", Annotated[int, _opt("--episodes", "-n", metavar="N", help="Matched episodes per arm (paper: 6 runs x 32 = 192).")], 192),
+    ("seed_start", Annotated[int, _opt("--seed-start", metavar="SEED", help="First seed; every arm runs seeds SEED to SEED+N-1.")], 0),
+    ("workers", Annotated[Optional[int], _opt("--workers", "-j", metavar="N", show_default="all cores", help="Worker processes.")], None),
+    ("db", DbOption, None),
+    ("allowance", Annotated[float, _opt("--allowance", metavar="MM", help="Hazard allowance for the printed table, mm.")], 20.0),
+    ("horizon", Annotated[int, _opt("--horizon", metavar="H", help="Forecast horizon, control steps.")], 3),
+    ("quiet", QuietOption, False),
+    ("max_steps", Annotated[Optional[int], _opt("--max-steps", metavar="N", show_default="the workcell's own",
+                                                help="Cap on control steps per episode.")], None),
+    ("backend", Annotated[str, _opt("--backend", metavar="NAME", help="Stepping path: auto (lean for state-only policies), lean or robosuite.")], "auto"),
+    ("no_share", Annotated[bool, _opt("--no-share", help="Run every arm from scratch instead of branching a shared unfiltered trunk (same results, slower).")], False),
+    ("unnorm_key", Annotated[Optional[str], _opt("--unnorm-key", metavar="KEY", help="OpenVLA: action un-normalisation key, e.g. libero_object.")], None),
+    ("instruction", Annotated[Optional[str], _opt("--instruction", metavar="TEXT", show_default="the workcell's", help="Task instruction.")], None),
+    ("trust_remote_code", Annotated[bool, _opt("--trust-remote-code", help="OpenVLA: allow the checkpoint's own model code to run.")], False),
+    ("center_crop", Annotated[bool, _opt("--center-crop", help="OpenVLA: centre crop, for checkpoints trained with image augmentation.")], False),
+]
+
+
+def experiment_options(fn: Callable) -> Callable:
+    """Add the shared options to an experiment command; it receives them as ``opts: ExperimentOptions``.
+
+    Typer reads the wrapper's signature: the command's own options first,
+    then the shared ones, so every command offers the same options the same way.
+    """
+    sig = inspect.signature(fn)
+    hints = typing.get_type_hints(fn, include_extras=True)  # the module's annotations are strings
+    own = [p.replace(annotation=hints.get(name, p.annotation)) for name, p in sig.parameters.items() if name != "opts"]
+    shared = [inspect.Parameter(n, inspect.Parameter.KEYWORD_ONLY, default=d, annotation=a) for n, a, d in _SHARED]
+    names = [n for n, _, _ in _SHARED]
+
+    @functools.wraps(fn)
+    def wrapper(**kwargs):
+        opts = ExperimentOptions(**{n: kwargs.pop(n) for n in names})
+        opts.db, opts.quiet = app_db(opts.db), app_quiet(opts.quiet)
+        return fn(opts=opts, **kwargs)
+
+    wrapper.__signature__ = sig.replace(parameters=[p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in own] + shared)
+    wrapper.__annotations__ = {**{p.name: p.annotation for p in own}, **{n: a for n, a, _ in _SHARED}}
+    return wrapper
+
+
+def _run(plan: ex.Plan, opts: ExperimentOptions) -> None:
+    store = open_store(opts.db)
     with _sigterm_as_interrupt() as seen:
         try:
-            with RichProgress(quiet) as prog:
+            with RichProgress(opts.quiet) as prog:
                 result = ex.run_plan(store, plan, sys.argv[1:], prog)
         except ex.Interrupted as exc:
             error_line(str(exc), "interrupted:", "yellow")
@@ -107,84 +178,79 @@ def _run(plan: ex.Plan, db: str | None, quiet: bool) -> None:
 
 
 @handles_errors
-def reach(workcell: Workcell = None, policy: Policy = None, episodes: Episodes = 192, seed_start: SeedStart = 0,
-          workers: Workers = None, db: DbOption = None, allowance: Allowance = 20.0, horizon: Horizon = 3,
-          quiet: Quiet = False, max_steps: MaxSteps = None, unnorm_key: UnnormKey = None, instruction: Instruction = None,
-          trust_remote_code: TrustRemote = False, center_crop: CenterCrop = False) -> None:
+@experiment_options
+def reach(opts: ExperimentOptions) -> None:
     """Hazard reachability: the unfiltered policy on each workcell; success and tightest simultaneous clearance."""
-    s = _settings(workcell, policy, episodes, seed_start, workers, allowance, horizon, max_steps, unnorm_key, instruction, trust_remote_code, center_crop)
-    _run(ex.reach(s), db, quiet)
+    _run(ex.reach(opts.settings()), opts)
+
+
+_FIXED_BENCHES = tuple(f"fixed_bench_{s}{h}" for s in (72, 50, 38) for h in ("", "_raised"))
 
 
 @handles_errors
-def occupancy(workcell: Workcell = None, policy: Policy = None, margins: Annotated[str, typer.Option("--margins", help="Margins in mm, comma-separated.")] = "20,40",
-              episodes: Episodes = 192, seed_start: SeedStart = 0, workers: Workers = None, db: DbOption = None,
-              allowance: Allowance = 20.0, horizon: Horizon = 3, quiet: Quiet = False, max_steps: MaxSteps = None,
-              unnorm_key: UnnormKey = None, instruction: Instruction = None, trust_remote_code: TrustRemote = False,
-              center_crop: CenterCrop = False) -> None:
-    """Excess-region occupancy: unfiltered runs with every predicate evaluated offline at every step."""
-    wc = workcell or ["fixed_bench_72", "fixed_bench_38"]
-    s = _settings(wc, policy, episodes, seed_start, workers, allowance, horizon, max_steps, unnorm_key, instruction, trust_remote_code, center_crop)
-    _run(ex.occupancy(s, parse_mm_list(margins, "--margins")), db, quiet)
+@experiment_options
+def occupancy(margins: Annotated[str, _opt("--margins", metavar="MM,...", help="Margins, mm, comma-separated.")] = "20,40",
+              opts: ExperimentOptions = None) -> None:
+    """Excess-region occupancy: unfiltered runs, every predicate evaluated offline at every step.
+
+    By default on the paper's six fixed benches (72, 50 and 38 mm pairs, at bench height and raised).
+    """
+    _run(ex.occupancy(opts.settings(_FIXED_BENCHES), parse_mm_list(margins, "--margins")), opts)
 
 
 @handles_errors
-def frontier(predicate: Annotated[str, typer.Option("--predicate", "-p", help="conj | two-site | composite | single | midpoint | gap-box | contact")] = "conj",
-             margins: Annotated[Optional[str], typer.Option("--margins", "-m", help=f"Margins in mm, comma-separated [default: {DEFAULT_MARGINS}; none for contact].")] = None,
-             floor: Annotated[Optional[float], typer.Option("--floor", help="Composite floor in mm.")] = None,
-             floors: Annotated[Optional[str], typer.Option("--floors", help="Sweep composite floors (mm, comma-separated).")] = None,
-             fallback: Annotated[str, typer.Option("--fallback", help="hold | retreat | search | barrier")] = "retreat",
-             workcell: Workcell = None, policy: Policy = None, episodes: Episodes = 192, seed_start: SeedStart = 0,
-             workers: Workers = None, db: DbOption = None, allowance: Allowance = 20.0, horizon: Horizon = 3,
-             quiet: Quiet = False, max_steps: MaxSteps = None, unnorm_key: UnnormKey = None, instruction: Instruction = None,
-             trust_remote_code: TrustRemote = False, center_crop: CenterCrop = False) -> None:
+@experiment_options
+def frontier(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME", help=_PRED_HELP)] = "conjunctive",
+             margins: Annotated[Optional[str], _opt("--margins", "-m", metavar="MM,...", show_default=f"{DEFAULT_MARGINS}; none for contact",
+                                                    help="Margins, mm, comma-separated.")] = None,
+             floor: Annotated[Optional[float], _opt("--floor", metavar="MM", help="Composite floor, mm.")] = None,
+             floors: Annotated[Optional[str], _opt("--floors", metavar="MM,...", help="Sweep composite floors, mm, comma-separated.")] = None,
+             fallback: Annotated[str, _opt("--fallback", metavar="NAME", help=_FB_HELP)] = "retreat",
+             opts: ExperimentOptions = None) -> None:
     """Predicate-margin frontier: one arm per margin plus the unfiltered arm, McNemar p against it."""
-    s = _settings(workcell, policy, episodes, seed_start, workers, allowance, horizon, max_steps, unnorm_key, instruction, trust_remote_code, center_crop)
     if floor is not None and floors is not None:
-        raise ValueError("give --floor or --floors, not both")
+        raise InputError("give --floor or --floors, not both")
     fl = parse_mm_list(floors, "--floors") if floors else [None if floor is None else floor / 1000.0]
     if margins is None:
         margins = "" if not pred_needs_margin(predicate) else DEFAULT_MARGINS
-    _run(ex.frontier(s, predicate, parse_mm_list(margins, "--margins"), fl, fallback), db, quiet)
+    _run(ex.frontier(opts.settings(), predicate, parse_mm_list(margins, "--margins"), fl, fallback), opts)
 
 
 @handles_errors
-def fallback(predicate: Annotated[str, typer.Option("--predicate", "-p", help="conj | two-site | composite | ...")] = "conj",
-             margin: Annotated[Optional[float], typer.Option("--margin", help="Margin in mm [default: 20; none for contact].")] = None,
-             floor: Annotated[Optional[float], typer.Option("--floor", help="Composite floor in mm.")] = None,
-             fallbacks: Annotated[str, typer.Option("--fallbacks", help="Comma-separated: hold,retreat,search,barrier")] = "hold,retreat,search,barrier",
-             alpha: Annotated[float, typer.Option("--alpha", help="Barrier projection slack budget in (0, 1].")] = 0.5,
-             search_to_boundary: Annotated[bool, typer.Option("--search-to-boundary", help="Sampled search: scaled commands reach the boundary.")] = False,
-             barrier_iterations: Annotated[int, typer.Option("--barrier-iterations", help="Barrier projection: linearisations of the slack tried (1 = only at the command) before it holds.")] = 3,
-             workcell: Workcell = None, policy: Policy = None, episodes: Episodes = 192, seed_start: SeedStart = 0,
-             workers: Workers = None, db: DbOption = None, allowance: Allowance = 20.0, horizon: Horizon = 3,
-             quiet: Quiet = False, max_steps: MaxSteps = None, unnorm_key: UnnormKey = None, instruction: Instruction = None,
-             trust_remote_code: TrustRemote = False, center_crop: CenterCrop = False) -> None:
+@experiment_options
+def fallback(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME", help=_PRED_HELP)] = "conjunctive",
+             margin: Annotated[Optional[float], _opt("--margin", metavar="MM", show_default="20; none for contact", help="Margin, mm.")] = None,
+             floor: Annotated[Optional[float], _opt("--floor", metavar="MM", help="Composite floor, mm.")] = None,
+             fallbacks: Annotated[str, _opt("--fallbacks", metavar="NAME,...", show_default="all four",
+                                            help=f"Fallbacks, comma-separated: {_FALLBACKS}.")]
+             = "hold,retreat,sampled_search,barrier_projection",
+             alpha: Annotated[float, _opt("--alpha", metavar="A", help="Barrier projection: share of the slack a correction may use, in (0, 1].")] = 0.5,
+             barrier_iterations: Annotated[int, _opt("--barrier-iterations", metavar="K",
+                                                     help="Barrier projection: linearisations tried before it holds (1: only at the command).")] = 3,
+             search_to_boundary: Annotated[bool, _opt("--search-to-boundary", help="Sampled search: scaled commands reach the boundary instead of half way.")] = False,
+             opts: ExperimentOptions = None) -> None:
     """Fallback strategies at a fixed predicate and margin: one arm per fallback plus the unfiltered arm."""
-    s = _settings(workcell, policy, episodes, seed_start, workers, allowance, horizon, max_steps, unnorm_key, instruction, trust_remote_code, center_crop)
     fbs = [f.strip() for f in fallbacks.split(",") if f.strip()]
     if margin is None and pred_needs_margin(predicate):
         margin = 20.0
-    plan = ex.fallback(s, predicate, None if margin is None else margin / 1000.0, fbs, None if floor is None else floor / 1000.0,
-                       alpha, search_to_boundary, barrier_iterations)
-    _run(plan, db, quiet)
+    plan = ex.fallback(opts.settings(), predicate, None if margin is None else margin / 1000.0, fbs,
+                       None if floor is None else floor / 1000.0, alpha, search_to_boundary, barrier_iterations)
+    _run(plan, opts)
 
 
 @handles_errors
-def noise(predicate: Annotated[str, typer.Option("--predicate", "-p", help="conj | two-site | composite | ...")] = "two-site",
-          margin: Annotated[Optional[float], typer.Option("--margin", help="Margin in mm [default: 10; none for contact].")] = None,
-          floor: Annotated[Optional[float], typer.Option("--floor", help="Composite floor in mm.")] = None,
-          terminal_sigma: Annotated[str, typer.Option("--terminal-sigma", help="Terminal bias std devs in mm, comma-separated.")] = "5,10,20",
-          payload_sigma: Annotated[str, typer.Option("--payload-sigma", help="Payload bias std devs in mm, comma-separated.")] = "10",
-          fallback: Annotated[str, typer.Option("--fallback", help="hold | retreat | search | barrier")] = "retreat",
-          workcell: Workcell = None, policy: Policy = None, episodes: Episodes = 192, seed_start: SeedStart = 0,
-          workers: Workers = None, db: DbOption = None, allowance: Allowance = 20.0, horizon: Horizon = 3,
-          quiet: Quiet = False, max_steps: MaxSteps = None, unnorm_key: UnnormKey = None, instruction: Instruction = None,
-          trust_remote_code: TrustRemote = False, center_crop: CenterCrop = False) -> None:
+@experiment_options
+def noise(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME", help=_PRED_HELP)] = "two_site",
+          margin: Annotated[Optional[float], _opt("--margin", metavar="MM", show_default="10; none for contact", help="Margin, mm.")] = None,
+          floor: Annotated[Optional[float], _opt("--floor", metavar="MM", help="Composite floor, mm.")] = None,
+          terminal_sigma: Annotated[str, _opt("--terminal-sigma", metavar="MM,...", help="Terminal bias standard deviations, mm.")] = "5,10,20",
+          payload_sigma: Annotated[str, _opt("--payload-sigma", metavar="MM,...", help="Payload bias standard deviations, mm.")] = "10",
+          fallback: Annotated[str, _opt("--fallback", metavar="NAME", help=_FB_HELP)] = "retreat",
+          opts: ExperimentOptions = None) -> None:
     """Sensing error: the exact-geometry arm and one arm per standing clearance bias, hazard on true geometry."""
-    s = _settings(workcell, policy, episodes, seed_start, workers, allowance, horizon, max_steps, unnorm_key, instruction, trust_remote_code, center_crop)
     if margin is None and pred_needs_margin(predicate):
         margin = 10.0
-    plan = ex.noise(s, predicate, None if margin is None else margin / 1000.0, parse_mm_list(terminal_sigma, "--terminal-sigma"),
-                    parse_mm_list(payload_sigma, "--payload-sigma"), None if floor is None else floor / 1000.0, fallback)
-    _run(plan, db, quiet)
+    plan = ex.noise(opts.settings(), predicate, None if margin is None else margin / 1000.0,
+                    parse_mm_list(terminal_sigma, "--terminal-sigma"), parse_mm_list(payload_sigma, "--payload-sigma"),
+                    None if floor is None else floor / 1000.0, fallback)
+    _run(plan, opts)

@@ -8,17 +8,12 @@ from typing import Annotated, Optional
 
 import typer
 
-from ..errors import InputError, TwotermError
+from ..errors import InputError
 from ..report import build_report, load_arms
-from ..report.figure import write_frontier
-from ..report.render import to_csv, to_latex, to_markdown
+from ..report.files import prepare_dir, write_report
 from ..store import open_store
 from ..store.engine import StoreError, database_url, sqlite_path
-from .common import DbOption, handles_errors, out, rich_table, say
-
-
-class ReportNotWritten(TwotermError):
-    """The report files could not be written where --out points (a file, a read-only place, a full disk)."""
+from .common import DbOption, app_db, handles_errors, out, rich_table, say
 
 
 @handles_errors
@@ -32,6 +27,7 @@ def report(
     error_bars: Annotated[bool, typer.Option("--error-bars", help="Wilson 95% error bars on the frontier figure.")] = False,
 ) -> None:
     """Print the paper's tables from the database; --out DIR also writes Markdown, CSV, LaTeX and figures."""
+    db = app_db(db)
     if allowance is not None and (not math.isfinite(allowance) or allowance < 0):
         raise InputError(f"--allowance must be a finite number >= 0 mm, got {allowance:g}")
     path = sqlite_path(database_url(db))
@@ -44,33 +40,10 @@ def report(
     a_m = (20.0 if allowance is None else allowance) / 1000.0
     tables = build_report(arms, a_m, None if allowance is None else a_m)
     if out_dir is not None:
-        # Before printing anything: a wrong --out is the user's to fix first.
-        _prepare(out_dir)
+        prepare_dir(out_dir)  # before printing anything: a wrong --out is the user's to fix first
     for t in tables:
         out.print(rich_table(t))
     if out_dir is not None:
-        groups: dict[str, list] = {}
-        for a in arms:
-            if a.n:
-                groups.setdefault(f"{a.config.workcell} ({a.config.policy})", []).append(a)
-        groups = {k: v for k, v in groups.items() if any(x.config.filtered and x.config.noise_kind == "none" for x in v)}
-        try:
-            for t in tables:
-                (out_dir / f"{t.key}.md").write_text(to_markdown(t))
-                (out_dir / f"{t.key}.csv").write_text(to_csv(t))
-                (out_dir / f"{t.key}.tex").write_text(to_latex(t))
-            if groups:
-                write_frontier(groups, a_m, out_dir, error_bars)
-        except OSError as exc:
-            where = exc.filename or out_dir
-            raise ReportNotWritten(f"--out {out_dir}: cannot write {where}: {exc.strerror or exc}") from None
-        say(f"wrote {len(tables)} tables{' and frontier.png/pdf' if groups else ''} to {out_dir}")
-
-
-def _prepare(out_dir: Path) -> None:
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except (FileExistsError, NotADirectoryError):
-        raise ReportNotWritten(f"--out {out_dir} is not a directory (it, or a folder above it, is a file)") from None
-    except OSError as exc:
-        raise ReportNotWritten(f"--out {out_dir}: cannot create it: {exc.strerror or exc}") from None
+        written = write_report(out_dir, tables, arms, a_m, error_bars)
+        figures = [p.name for p in written if p.suffix == ".png"]
+        say(f"wrote {len(tables)} tables{' and ' + ', '.join(figures) if figures else ''} to {out_dir}")

@@ -19,7 +19,7 @@ from rich.text import Text
 
 from ..errors import InputError
 from ..store.readonly import DEFAULT_TIMEOUT_S, QueryCancelled, stream, unique_columns
-from .common import DbOption, error_line, handles_errors, out
+from .common import DbOption, app_db, error_line, handles_errors, out
 
 #: Rows a table shows; the other formats stream every row.
 TABLE_ROWS = 1000
@@ -79,7 +79,7 @@ def sql(
     if not math.isfinite(timeout) or timeout < 0:
         raise InputError(f"--timeout must be a finite number of seconds >= 0, got {timeout:g}")
     try:
-        with _ctrl_c() as stop, stream(db, statement, timeout or None, stop.is_set) as rows:
+        with _ctrl_c() as stop, stream(app_db(db), statement, timeout or None, stop.is_set) as rows:
             if format is Format.table:
                 _table(rows)
             elif format is Format.json:

@@ -145,7 +145,6 @@ class RunResult:
     arms: list[tuple[int, ArmConfig]]
     added: int
     errors: int
-    settings: Settings
     skipped: int = 0
 
 
@@ -210,4 +209,4 @@ def run_arms(store: Store, command: str, argv: list[str], arms: list[ArmConfig],
             # finds its process gone and marks it interrupted.
             if status == "finished":
                 raise
-    return RunResult(run_id, ids, added, errors, settings, skipped)
+    return RunResult(run_id, ids, added, errors, skipped)

@@ -69,7 +69,6 @@ class ScriptedPickPlace:
     def reset(self, seed: int, instruction: str) -> None:
         self._rng = np.random.default_rng([seed, 0x7011C])
         self.params = self._draw(self._rng)
-        self.instruction = instruction
         self.state = {"phase": APPROACH, "timer": 0, "retries": 0, "hold_dz": None, "waypoint": 0, "start": None, "progress": 0.0}
 
     def get_state(self) -> dict:

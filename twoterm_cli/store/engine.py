@@ -390,3 +390,48 @@ def row_counts(engine: Engine, tables: tuple[str, ...]) -> dict[str, int | None]
         names = set(inspect(conn).get_table_names())
         # The names are twoterm's own table names, never user input.
         return {t: conn.exec_driver_sql(f'SELECT COUNT(*) FROM "{t}"').scalar() if t in names else None for t in tables}
+
+
+#: The tables ``describe`` counts, in the order it lists them.
+TABLES = ("runs", "arms", "episodes", "steps", "step_clearances", "predicate_activations")
+
+
+@dataclass(frozen=True)
+class Description:
+    """What ``twoterm db info`` says of a database: where, which revision, in what state, how many rows."""
+
+    url: str  # masked
+    revision: str | None
+    head: str
+    state: str  # current | needs `twoterm db upgrade` | unknown | empty | no schema revision | not a twoterm database
+    rows: dict[str, int | None]  # per table; None where the table is absent
+    steps_inherited: int | None  # leading steps taken from shared trunks instead of simulated (None before 0004)
+
+
+def describe(db: str | os.PathLike | None = None) -> Description:
+    """Return the database's description, opening it read-only."""
+    url = database_url(db)
+    engine = open_engine(db, create=False, check=False, readonly=True)
+    try:
+        found = probe(url)
+        head = head_revision()
+        if found.foreign:
+            state = "not a twoterm database"
+        elif found.revision == head:
+            state = "current"
+        elif found.revision in known_revisions():
+            state = "needs `twoterm db upgrade`"
+        elif found.revision is None:
+            state = "empty" if found.empty else "no schema revision"
+        else:
+            state = "unknown"
+        rows = row_counts(engine, TABLES)
+        inherited = None
+        if rows.get("episodes") is not None:
+            with wrap_db_errors(), engine.connect() as conn:
+                cols = {c["name"] for c in inspect(conn).get_columns("episodes")}
+                if "inherited_steps" in cols:
+                    inherited = int(conn.exec_driver_sql("SELECT COALESCE(SUM(inherited_steps), 0) FROM episodes").scalar())
+        return Description(display_url(url), found.revision, head, state, rows, inherited)
+    finally:
+        engine.dispose()

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 import socket
 from contextlib import contextmanager
@@ -25,11 +24,6 @@ from ..records import EpisodeRecord
 
 def _now() -> datetime:
     return datetime.now(timezone.utc).replace(tzinfo=None)
-
-
-def _f(x: float) -> float | None:
-    x = float(x)
-    return None if math.isnan(x) else x
 
 
 class Store:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..seeds import LAYOUT_STREAM, episode_rng
 from .env import Workcell
 
 WARMUP_STEPS = 6  # to steady state under a held command
@@ -19,8 +20,6 @@ MEASURE_STEPS = 6
 
 
 def _to_transport(wc: Workcell, policy, seed: int, max_steps: int = 300):
-    from ..episodes import LAYOUT_STREAM, episode_rng
-
     obs = wc.reset(seed, episode_rng(seed, LAYOUT_STREAM))
     policy.reset(seed, wc.spec.instruction)
     for _ in range(max_steps):

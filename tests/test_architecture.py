@@ -1,0 +1,109 @@
+"""The layers import only downward, no module import circle exists, and the filter core loads no simulator."""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parents[1] / "twoterm_cli"
+
+#: The layers, lowest first (docs/architecture.md). A module may import its own
+#: layer and any lower one; the first component of its name picks its layer.
+LAYERS = [
+    ("__init__", "errors", "control", "seeds", "_resources", "arms"),  # foundation: plain data and constants
+    ("filter",),  # the pure-numpy core
+    ("sensing", "geometry"),  # geometry providers
+    ("workcells",),  # MJCF builders, the robosuite environment, the lean stepper
+    ("policies",),
+    ("records", "episodes", "sharing"),  # the rollout loop
+    ("store",),
+    ("build", "executor", "experiments"),
+    ("stats", "report"),
+    ("cli", "__main__"),
+]
+LAYER = {name: i for i, names in enumerate(LAYERS) for name in names}
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(PKG.parent).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _imports(path: Path) -> set[str]:
+    """Return the twoterm_cli modules a file imports anywhere (top level or inside functions)."""
+    mod = _module_name(path)
+    package = mod if path.name == "__init__.py" else mod.rsplit(".", 1)[0]
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names if a.name.startswith("twoterm_cli")}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            if not target.startswith("twoterm_cli"):
+                continue
+            out.add(target)
+            for a in node.names:  # "from . import db" imports the module twoterm_cli.cli.db
+                sub = f"{target}.{a.name}"
+                if (PKG.parent / sub.replace(".", "/")).with_suffix(".py").exists() or (PKG.parent / sub.replace(".", "/")).is_dir():
+                    out.add(sub)
+    return out
+
+
+def _graph():
+    return {_module_name(p): _imports(p) for p in PKG.rglob("*.py")}
+
+
+def _layer(mod: str) -> int:
+    parts = mod.split(".")
+    key = parts[1] if len(parts) > 1 else "__init__"
+    assert key in LAYER, f"{mod} is in no layer: add it to LAYERS and docs/architecture.md"
+    return LAYER[key]
+
+
+def test_every_import_goes_downward():
+    bad = [f"{m} (layer {_layer(m)}) imports {t} (layer {_layer(t)})"
+           for m, targets in _graph().items() for t in targets if _layer(t) > _layer(m)]
+    assert not bad, "\n".join(bad)
+
+
+def test_no_import_circle():
+    graph = _graph()
+    # Package __init__ files re-export their own modules; an edge into a package means its __init__.
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(m):
+        state[m] = 1
+        stack.append(m)
+        for t in sorted(graph.get(m, ())):
+            if t == m or t.startswith(m + "."):
+                continue  # a package importing its own submodules is not a circle
+            if state.get(t) == 1:
+                cycle = stack[stack.index(t):] + [t]
+                if not any(c.startswith(t + ".") or t.startswith(c + ".") for c in cycle[:-1] if c != t):
+                    pytest.fail("import circle: " + " -> ".join(cycle))
+            elif state.get(t) is None and t in graph:
+                visit(t)
+        stack.pop()
+        state[m] = 2
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m)
+
+
+def test_filter_core_loads_no_simulator():
+    code = ("import sys, twoterm_cli.filter, twoterm_cli.sensing, twoterm_cli.arms;"
+            "bad = [m for m in ('mujoco', 'robosuite', 'torch') if m in sys.modules]; print(bad); sys.exit(bool(bad))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
