@@ -12,7 +12,7 @@ PKG = Path(__file__).resolve().parents[1] / "twoterm_cli"
 #: The layers, lowest first (docs/architecture.md). A module may import its own
 #: layer and any lower one; the first component of its name picks its layer.
 LAYERS = [
-    ("__init__", "errors", "control", "seeds", "_resources", "arms"),  # foundation: plain data and constants
+    ("__init__", "errors", "control", "seeds", "_resources", "arms", "protocols"),  # foundation: plain data and constants
     ("filter",),  # the pure-numpy core
     ("sensing", "geometry"),  # geometry providers
     ("workcells",),  # MJCF builders, the robosuite environment, the lean stepper

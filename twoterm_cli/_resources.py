@@ -29,3 +29,8 @@ def workcells_dir():
 def migrations_dir():
     """Return the folder of the Alembic migrations."""
     return _package_or_checkout("twoterm_cli.migrations", "migrations")
+
+
+def protocols_dir():
+    """Return the folder of the built-in study protocols."""
+    return resources.files("twoterm_cli.protocols")

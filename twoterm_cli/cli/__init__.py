@@ -11,6 +11,7 @@ from . import db as _db
 from . import experiments as _ex
 from . import report as _report
 from . import sql as _sql
+from . import study as _study
 from . import workcells as _workcells
 from .common import APP, AppOptions, DbOption, QuietOption
 
@@ -23,6 +24,7 @@ app = typer.Typer(
 )
 for _name in ("reach", "occupancy", "frontier", "fallback", "noise"):
     app.command(_name)(getattr(_ex, _name))
+app.command("study")(_study.study)
 app.command("report")(_report.report)
 app.add_typer(_workcells.app, name="workcells")
 app.add_typer(_db.app, name="db")

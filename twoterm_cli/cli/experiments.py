@@ -135,26 +135,32 @@ _SHARED = [
 ]
 
 
-def experiment_options(fn: Callable) -> Callable:
+def experiment_options(fn: Callable | None = None, *, exclude: tuple[str, ...] = ()) -> Callable:
     """Add the shared options to an experiment command; it receives them as ``opts: ExperimentOptions``.
 
     Typer reads the wrapper's signature: the command's own options first,
-    then the shared ones, so every command offers the same options the same way.
+    then the shared ones, so every command offers the same options the same
+    way. ``exclude`` leaves some out (they keep their defaults): the study
+    takes workcells, policies and episode counts from its protocol.
     """
+    if fn is None:
+        return lambda f: experiment_options(f, exclude=exclude)
+    chosen = [(n, a, d) for n, a, d in _SHARED if n not in exclude]
+    defaults = {n: d for n, _, d in _SHARED if n in exclude}
     sig = inspect.signature(fn)
     hints = typing.get_type_hints(fn, include_extras=True)  # the module's annotations are strings
     own = [p.replace(annotation=hints.get(name, p.annotation)) for name, p in sig.parameters.items() if name != "opts"]
-    shared = [inspect.Parameter(n, inspect.Parameter.KEYWORD_ONLY, default=d, annotation=a) for n, a, d in _SHARED]
-    names = [n for n, _, _ in _SHARED]
+    shared = [inspect.Parameter(n, inspect.Parameter.KEYWORD_ONLY, default=d, annotation=a) for n, a, d in chosen]
+    names = [n for n, _, _ in chosen]
 
     @functools.wraps(fn)
     def wrapper(**kwargs):
-        opts = ExperimentOptions(**{n: kwargs.pop(n) for n in names})
+        opts = ExperimentOptions(**{n: kwargs.pop(n) for n in names}, **defaults)
         opts.db, opts.quiet = app_db(opts.db), app_quiet(opts.quiet)
         return fn(opts=opts, **kwargs)
 
     wrapper.__signature__ = sig.replace(parameters=[p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in own] + shared)
-    wrapper.__annotations__ = {**{p.name: p.annotation for p in own}, **{n: a for n, a, _ in _SHARED}}
+    wrapper.__annotations__ = {**{p.name: p.annotation for p in own}, **{n: a for n, a, _ in chosen}}
     return wrapper
 
 

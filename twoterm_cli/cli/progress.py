@@ -39,3 +39,29 @@ class RichProgress:
         t = self.bar.tasks[0]
         elapsed = t.elapsed or 1e-9
         self.bar.update(self.task, rate=f"{(t.completed - self._start_done) / elapsed:.2f} ep/s", arm=arm.label())
+
+
+class StudyProgress(RichProgress):
+    """The study's one display: episodes (rate, ETA, arm) and experiments done, with the current experiment."""
+
+    def __init__(self, quiet: bool, remaining: dict[str, int], members: dict[str, list[str]]):
+        super().__init__(quiet)
+        self.remaining = dict(remaining)  # experiment -> episodes still to run
+        self.members = members  # arm config hash -> experiments that use it
+        self.exp_task = None
+
+    def begin(self, total: int, done: int) -> None:
+        finished = sum(1 for n in self.remaining.values() if n == 0)
+        self.exp_task = self.bar.add_task("experiments", total=len(self.remaining), completed=finished, rate="", arm="")
+        super().begin(total, done)
+
+    def episode(self, arm: ArmConfig) -> None:
+        names = self.members.get(arm.config_hash, [])
+        for name in names:
+            if self.remaining.get(name, 0) > 0:
+                self.remaining[name] -= 1
+                if self.remaining[name] == 0:
+                    self.bar.advance(self.exp_task)
+        now = next((n for n in names if self.remaining.get(n)), names[0] if names else "")
+        self.bar.update(self.exp_task, arm=f"now: {now}")
+        super().episode(arm)

@@ -2,6 +2,8 @@
 
 from .common import ExperimentError, Interrupted, RunResult, Settings, run_arms
 from .commands import Plan, fallback, frontier, noise, occupancy, reach, run_plan
+from .study import Protocol, ProtocolError, StudyPlan, estimate, load_protocol, plan_study, run_study
 
-__all__ = ["ExperimentError", "Interrupted", "Plan", "RunResult", "Settings", "fallback", "frontier", "noise", "occupancy",
-           "reach", "run_arms", "run_plan"]
+__all__ = ["ExperimentError", "Interrupted", "Plan", "Protocol", "ProtocolError", "RunResult", "Settings", "StudyPlan",
+           "estimate", "fallback", "frontier", "load_protocol", "noise", "occupancy", "plan_study", "reach", "run_arms",
+           "run_plan", "run_study"]

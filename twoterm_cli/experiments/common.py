@@ -148,34 +148,38 @@ class RunResult:
     skipped: int = 0
 
 
-def plan_tasks(arms: list[ArmConfig], done: dict[str, set[int]], settings: Settings) -> list[SeedTask]:
+def plan_tasks(arms: list[ArmConfig], done: dict[str, set[int]], settings: Settings,
+               seeds: dict[str, range] | None = None) -> list[SeedTask]:
     """Return the seed tasks for every (arm, seed) not in ``done`` (config hash -> stored seeds).
 
-    Arms that share an unfiltered episode go in one task per seed, so the
-    trunk is simulated once for all of them.
+    Each arm runs ``seeds[its hash]`` (default: the settings' seeds). Arms that
+    share an unfiltered episode go in one task per seed, so the trunk is
+    simulated once for all of them, across experiments too.
     """
     tasks = []
     for group in group_by_trunk(arms):
-        for s in settings.seeds:
-            todo = tuple(a for a in group if s not in done.get(a.config_hash, ()))
+        wanted = {a.config_hash: (seeds or {}).get(a.config_hash, settings.seeds) for a in group}
+        for s in sorted(set().union(*(set(r) for r in wanted.values()))):
+            todo = tuple(a for a in group if s in wanted[a.config_hash] and s not in done.get(a.config_hash, ()))
             if todo:
                 tasks.append(SeedTask(s, todo, settings.policy_options, settings.share))
     return tasks
 
 
 def run_arms(store: Store, command: str, argv: list[str], arms: list[ArmConfig], settings: Settings,
-             progress: Progress | None = None) -> RunResult:
+             progress: Progress | None = None, seeds: dict[str, range] | None = None) -> RunResult:
     """Run every (arm, seed) not yet stored ok and record each as it finishes; return the run.
 
-    Resuming is implicit: seeds already stored with status ok are skipped, so
-    the same command run again completes exactly the missing episodes.
+    Each arm runs ``seeds[its config hash]`` if given, else the settings'
+    seeds. Resuming is implicit: seeds already stored with status ok are
+    skipped, so the same command run again completes exactly the missing episodes.
     """
     run_id = store.start_run(command, argv)
     ids = [(store.arm_id(a), a) for a in arms]
     arm_of = {a.config_hash: i for i, a in ids}
     done = {a.config_hash: store.done_seeds(i) for i, a in ids}
-    tasks = plan_tasks(arms, done, settings)
-    total = len(arms) * len(settings.seeds)
+    tasks = plan_tasks(arms, done, settings, seeds)
+    total = sum(len((seeds or {}).get(a.config_hash, settings.seeds)) for a in arms)
     if progress:
         progress.begin(total, total - sum(len(t.arms) for t in tasks))
     added = errors = skipped = 0

@@ -1,0 +1,100 @@
+"""twoterm study: run a protocol of experiments (or the paper's) as one resumable run, then write the report."""
+
+from __future__ import annotations
+
+import signal
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from .. import experiments as ex
+from ..report import build_report, load_arms
+from ..report.files import prepare_dir, write_report
+from ..store import open_store
+from .common import error_line, handles_errors, out, rich_table, say
+from .experiments import ExperimentOptions, _opt, _sigterm_as_interrupt, experiment_options
+from .progress import StudyProgress
+
+_FROM_PROTOCOL = ("workcell", "policy", "episodes", "allowance", "unnorm_key", "instruction", "trust_remote_code", "center_crop")
+
+
+def _minutes(seconds: float) -> str:
+    return f"{seconds / 60:.0f} min" if seconds >= 90 else f"{seconds:.0f} s"
+
+
+@handles_errors
+@experiment_options(exclude=_FROM_PROTOCOL)
+def study(protocol: Annotated[str, typer.Argument(metavar="PROTOCOL", help="A protocol TOML file, or a built-in one: paper.")],
+          episodes: Annotated[Optional[int], _opt("--episodes", "-n", metavar="N", show_default="each experiment's own",
+                                                  help="Override every experiment's episode count (e.g. 32 for a quick look).")] = None,
+          dry_run: Annotated[bool, _opt("--dry-run", help="Print the plan and a wall-time estimate; run nothing.")] = False,
+          estimate: Annotated[bool, _opt("--estimate/--no-estimate", help="With --dry-run: time a short sample to estimate the wall time.")] = True,
+          out_dir: Annotated[Path, _opt("--out", metavar="DIR", help="Where the report goes at the end.")] = Path("report"),
+          opts: ExperimentOptions = None) -> None:
+    """Run a study: every experiment of a protocol, validated first, as one resumable run; then the report.
+
+    Arms two experiments share (the same configuration on the same seeds) run once; Ctrl-C saves what
+    finished and the same command resumes.
+    """
+    proto = ex.load_protocol(protocol)
+    plan = ex.plan_study(proto, opts.settings(), episodes)
+    if dry_run:
+        _print_plan(plan)
+        if estimate:
+            say("timing a short sample...", console=__import__("twoterm_cli.cli.common", fromlist=["err"]).err)
+            est = ex.estimate(plan)
+            say(f"estimated wall time on this machine: {_minutes(est.seconds)} with {plan.settings.workers} worker(s) "
+                f"({est.per_arm_episode_s:.3f} s per arm-episode with prefix sharing, from a sample of "
+                f"{est.sample_arm_episodes} arm-episodes in {est.sample_seconds:.1f} s)")
+        return
+    prepare_dir(out_dir)  # a wrong --out is refused before hours of simulation
+    store = open_store(opts.db)
+    remaining = _remaining(store, plan)
+    with _sigterm_as_interrupt() as seen:
+        try:
+            with StudyProgress(opts.quiet, remaining, plan.members) as prog:
+                result = ex.run_study(store, plan, sys.argv[1:], prog)
+        except ex.Interrupted as exc:
+            error_line(str(exc), "interrupted:", "yellow")
+            raise typer.Exit(128 + (signal.SIGTERM if seen["sigterm"] else signal.SIGINT)) from None
+    arms = load_arms(store, arm_ids=[i for i, _ in result.arms])
+    allowance = proto.experiments[0].allowance_mm / 1000.0 if proto.experiments else 0.020
+    tables = build_report(arms, allowance)
+    for t in tables:
+        out.print(rich_table(t))
+    write_report(out_dir, tables, arms, allowance)
+    if result.errors:
+        error_line(f"{result.errors} episode(s) ended with a simulation error; the tables count them", "note:", "yellow")
+    say(f"results: {store.display_url} (run {result.run_id}; {result.added} episodes added)")
+    say(f"report: {out_dir}/ ; query: twoterm sql --db {opts.db or 'twoterm.db'} \"SELECT * FROM arm_summary\"")
+
+
+def _remaining(store, plan: ex.StudyPlan) -> dict[str, int]:
+    left = {e.name: 0 for e, _ in plan.plans}
+    for a in plan.arms:
+        done = store.done_seeds(store.arm_id(a))
+        todo = sum(1 for s in plan.seeds[a.config_hash] if s not in done)
+        for name in plan.members[a.config_hash]:
+            left[name] += todo
+    return left
+
+
+def _print_plan(plan: ex.StudyPlan) -> None:
+    from rich.table import Table
+    from rich.text import Text
+
+    t = Table(title=Text(f"study {plan.protocol.name}: {len(plan.plans)} experiments"), show_lines=False)
+    for c in ("experiment", "kind", "reproduces", "workcells", "arms", "episodes"):
+        t.add_column(c)
+    for e, p in plan.plans:
+        t.add_row(*(Text(str(v)) for v in (e.name, e.kind, e.title, ", ".join(e.workcells), len(p.arms),
+                                          len(p.arms) * p.settings.episodes)))
+    out.print(t)
+    shared = plan.shared_arms()
+    naive = sum(len(p.arms) * p.settings.episodes for _, p in plan.plans)
+    say(f"{len(plan.arms)} distinct arms, {plan.episodes} episodes ({naive - plan.episodes} fewer than running each "
+        f"experiment alone: {len(shared)} arms are shared between experiments and run once)")
+    for a in shared:
+        say(f"  shared: {a.workcell}: {a.label()} <- {', '.join(plan.members[a.config_hash])}")

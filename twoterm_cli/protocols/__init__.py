@@ -1,0 +1,1 @@
+"""Built-in study protocols (TOML): ``twoterm study NAME``."""
