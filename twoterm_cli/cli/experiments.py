@@ -164,23 +164,44 @@ def experiment_options(fn: Callable | None = None, *, exclude: tuple[str, ...] =
     return wrapper
 
 
-def _run(plan: ex.Plan, opts: ExperimentOptions) -> None:
-    store = open_store(opts.db)
+def _execute(store, command: str, run, opts: ExperimentOptions):
+    """Run ``run(progress)`` under a progress display; Ctrl-C or SIGTERM saves what finished and exits 130/143."""
     with _sigterm_as_interrupt() as seen:
         try:
             with RichProgress(opts.quiet) as prog:
-                result = ex.run_plan(store, plan, sys.argv[1:], prog)
+                return run(prog)
         except ex.Interrupted as exc:
             error_line(str(exc), "interrupted:", "yellow")
             # 128 + the signal number, as a shell reports a process killed by it.
             raise typer.Exit(128 + (signal.SIGTERM if seen["sigterm"] else signal.SIGINT)) from None
-    arms = load_arms(store, arm_ids=[i for i, _ in result.arms], seeds=set(plan.settings.seeds))
-    for t in command_tables(plan.command, arms, plan.settings.allowance_m):
+
+
+def _print_results(store, command: str, arm_ids: list[int], settings: ex.Settings, results: list) -> None:
+    arms = load_arms(store, arm_ids=arm_ids, seeds=set(settings.seeds))
+    for t in command_tables(command, arms, settings.allowance_m):
         out.print(rich_table(t))
-    if result.errors:
-        error_line(f"{result.errors} episode(s) ended with a simulation error; see episodes.error", "note:", "yellow")
-    skipped = f"; {result.skipped} skipped, already stored by another command running at the same time" if result.skipped else ""
-    say(f"results: {store.display_url} (run {result.run_id}; {result.added} episodes added{skipped})")
+    errors = sum(r.errors for r in results)
+    if errors:
+        error_line(f"{errors} episode(s) ended with a simulation error; see episodes.error", "note:", "yellow")
+    skipped = sum(r.skipped for r in results)
+    added = sum(r.added for r in results)
+    runs = ", ".join(str(r.run_id) for r in results)
+    note = f"; {skipped} skipped, already stored by another command running at the same time" if skipped else ""
+    say(f"results: {store.display_url} (run {runs}; {added} episodes added{note})")
+    say(f"query: twoterm sql --db {_shell_db(store)} \"SELECT * FROM arm_summary\"; report: twoterm report --db {_shell_db(store)} --out report")
+
+
+def _shell_db(store) -> str:
+    from ..store.engine import sqlite_path
+
+    path = sqlite_path(store.url)
+    return str(path) if path is not None else store.display_url
+
+
+def _run(plan: ex.Plan, opts: ExperimentOptions) -> None:
+    store = open_store(opts.db)
+    result = _execute(store, plan.command, lambda prog: ex.run_plan(store, plan, sys.argv[1:], prog), opts)
+    _print_results(store, plan.command, [i for i, _ in result.arms], plan.settings, [result])
 
 
 @handles_errors
@@ -212,6 +233,8 @@ def frontier(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME",
              floor: Annotated[Optional[float], _opt("--floor", metavar="MM", help="Composite floor, mm.")] = None,
              floors: Annotated[Optional[str], _opt("--floors", metavar="MM,...", help="Sweep composite floors, mm, comma-separated.")] = None,
              fallback: Annotated[str, _opt("--fallback", metavar="NAME", help=_FB_HELP)] = "retreat",
+             refine: Annotated[int, _opt("--refine", metavar="K", min=0, max=20,
+                                         help="Then add up to K margins, each bisecting the neighbouring margins whose hazard rates differ most, on the same seeds.")] = 0,
              opts: ExperimentOptions = None) -> None:
     """Predicate-margin frontier: one arm per margin plus the unfiltered arm, McNemar p against it."""
     if floor is not None and floors is not None:
@@ -219,7 +242,21 @@ def frontier(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME",
     fl = parse_mm_list(floors, "--floors") if floors else [None if floor is None else floor / 1000.0]
     if margins is None:
         margins = "" if not pred_needs_margin(predicate) else DEFAULT_MARGINS
-    _run(ex.frontier(opts.settings(), predicate, parse_mm_list(margins, "--margins"), fl, fallback), opts)
+    plan = ex.frontier(opts.settings(), predicate, parse_mm_list(margins, "--margins"), fl, fallback)
+    if not refine:
+        _run(plan, opts)
+        return
+    store = open_store(opts.db)
+    results = [_execute(store, plan.command, lambda prog: ex.run_plan(store, plan, sys.argv[1:], prog), opts)]
+    refined = _execute(store, "refine", lambda prog: ex.refine_frontier(store, plan.arms, plan.settings, refine, sys.argv[1:], prog), opts)
+    for r, res in refined:
+        lo, hi = (f"{m * 1000:g}" for m in r.between_m)
+        say(f"refined: {r.arm.label()} (between {lo} and {hi} mm, whose hazard rates were {r.rates[0]:.3f} and {r.rates[1]:.3f})")
+        results.append(res)
+    if len(refined) < refine:
+        say(f"the frontier is resolved to one episode in {len(plan.settings.seeds)} after {len(refined)} refined margin(s)")
+    ids = [i for i, _ in results[0].arms] + [i for res in results[1:] for i, _ in res.arms]
+    _print_results(store, plan.command, ids, plan.settings, results)
 
 
 @handles_errors

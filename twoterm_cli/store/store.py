@@ -114,6 +114,13 @@ class Store:
         with self.session() as s:
             return set(s.scalars(select(Episode.seed).where(Episode.arm_id == arm_id, Episode.status == "ok")))
 
+    def tightest_by_seed(self, arm_id: int) -> dict[int, float | None]:
+        """Return each ok episode's tightest simultaneous clearance (m) by seed: hazard at eps iff <= eps."""
+        with self.session() as s:
+            rows = s.execute(select(Episode.seed, Episode.tightest_clearance_m)
+                             .where(Episode.arm_id == arm_id, Episode.status == "ok"))
+            return {int(seed): tight for seed, tight in rows}
+
     def record(self, run_id: int, arm_id: int, rec: EpisodeRecord) -> bool:
         """Store one episode and all its steps in one transaction; return False if already stored ok.
 
