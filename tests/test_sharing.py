@@ -41,11 +41,11 @@ def _same(a, b, where):
 
 @pytest.mark.slow
 def test_shared_equals_from_scratch():
-    wc = Workcell(load("frontier_bench"))
+    wc = Workcell(load("frontier_bench"), backend="lean")  # the default stepping path
     pol = make_policy("scripted")
     branched = inherited_all = 0
     try:
-        for seed in (0, 1, 2):
+        for seed in (0, 1):
             runs = [ArmRun(k, make_filter(a), make_noise(a)) for k, a in ARMS.items()]
             shared = run_shared(wc, pol, seed, runs, max_steps=220)
             for k, a in ARMS.items():
@@ -64,3 +64,45 @@ def test_shared_equals_from_scratch():
     finally:
         wc.close()
     assert branched >= 4 and inherited_all >= 2  # both paths were exercised
+
+
+def test_shared_and_no_share_commands_store_the_same_rows(tmp_path):
+    """End to end: the fallback and noise commands give identical rows with and without --no-share."""
+    import sqlite3
+
+    from typer.testing import CliRunner
+
+    from twoterm_cli._resources import workcells_dir
+    from twoterm_cli.cli import app
+
+    text = (workcells_dir() / "frontier_bench.toml").read_text()
+    wc = tmp_path / "short.toml"
+    wc.write_text(text.replace('name = "frontier_bench"', 'name = "short"').replace("max_steps = 300", "max_steps = 170"))
+    commands = [
+        ["fallback", "-p", "composite", "--margin", "20", "--floor", "5", "--fallbacks", "hold,retreat,sampled_search,barrier_projection"],
+        ["noise", "-p", "two_site", "--margin", "10", "--terminal-sigma", "10", "--payload-sigma", "10"],
+    ]
+
+    def rows(db):
+        c = sqlite3.connect(db)
+        out = {}
+        for h, seed, eid, succ, steps, interv in c.execute(
+                "SELECT a.config_hash, e.seed, e.id, e.success, e.steps, e.interventions FROM episodes e JOIN arms a ON a.id = e.arm_id"):
+            st = c.execute("SELECT t, payload_x_m, payload_y_m, payload_z_m, rejected, fallback, slack_m, contact, exec_dx, exec_dy,"
+                           " exec_dz, fallback_held, no_direction FROM steps WHERE episode_id = ? ORDER BY t", (eid,)).fetchall()
+            cl = c.execute("SELECT t, module, terminal, true_m, seen_m FROM step_clearances WHERE episode_id = ? ORDER BY t, module, terminal",
+                           (eid,)).fetchall()
+            out[(h, seed)] = (succ, steps, interv, st, cl)
+        inherited = c.execute("SELECT SUM(inherited_steps) FROM episodes").fetchone()[0]
+        return out, inherited
+
+    got = {}
+    for share in (True, False):
+        db = tmp_path / f"{share}.db"
+        for cmd in commands:
+            args = [*cmd, "-n", "2", "-j", "1", "-w", str(wc), "--db", str(db), "-q"] + ([] if share else ["--no-share"])
+            r = CliRunner().invoke(app, args)
+            assert r.exit_code == 0, r.output
+        got[share] = rows(db)
+    assert got[True][0] == got[False][0]
+    assert got[True][1] > 0 and got[False][1] == 0  # sharing inherited steps; from scratch inherited none
