@@ -13,7 +13,7 @@ from .. import experiments as ex
 from ..report import build_report, load_arms
 from ..report.files import prepare_dir, write_report
 from ..store import open_store
-from .common import error_line, handles_errors, out, rich_table, say
+from .common import err, error_line, handles_errors, out, rich_table, say
 from .experiments import ExperimentOptions, _opt, _sigterm_as_interrupt, experiment_options
 from .progress import StudyProgress
 
@@ -43,7 +43,7 @@ def study(protocol: Annotated[str, typer.Argument(metavar="PROTOCOL", help="A pr
     if dry_run:
         _print_plan(plan)
         if estimate:
-            say("timing a short sample...", console=__import__("twoterm_cli.cli.common", fromlist=["err"]).err)
+            say("timing a short sample...", console=err)
             est = ex.estimate(plan)
             say(f"estimated wall time on this machine: {_minutes(est.seconds)} with {plan.settings.workers} worker(s) "
                 f"({est.per_arm_episode_s:.3f} s per arm-episode with prefix sharing, from a sample of "
