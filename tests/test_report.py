@@ -9,10 +9,12 @@ from typer.testing import CliRunner
 from twoterm_cli.arms import ArmConfig
 from twoterm_cli.cli import app
 from twoterm_cli.report import build_report, load_arms
-from twoterm_cli.report.figure import frontier_figure, frontier_series
+from twoterm_cli.report.figure import MIN_SPAN, _span, frontier_figure, frontier_series, offsets
+from twoterm_cli.report.styles import predicate_style
 from twoterm_cli.report.render import to_csv, to_latex, to_markdown
 from twoterm_cli.report.tables import arms_table, fallback_tables
-from twoterm_cli.stats import mcnemar_exact, paired, wilson
+from twoterm_cli.stats import (matched_episodes_needed, mcnemar_exact, mcnemar_power, min_detectable_difference, paired,
+                                  wilson)
 from twoterm_cli.store import open_store
 
 from _synthetic import synthetic_record
@@ -83,11 +85,32 @@ def test_frontier_table_numbers_in_all_formats(synthetic_db):
     assert "matched episodes: 10" in t.notes
     md = to_markdown(t)
     assert "| Conjunctive | 20 | -- | retreat | 0.400 | 0.100 | 10.0% |" in md
-    rows = list(csv.reader(io.StringIO(to_csv(t))))
-    assert rows[0][:3] == ["Predicate", "Margin mm", "Floor mm"]
-    assert ["Two-site", "10", "--", "retreat", "0.600", "0.200", "10.0%"] == rows[3][:7]
+    # CSV: numbers, with the context, the counts and Wilson bounds, the discordant counts behind each p.
+    rows = list(csv.DictReader(io.StringIO(to_csv(t))))
+    assert {"workcell", "policy", "allowance_mm", "n", "success_k", "success_n", "success_lo", "success_hi",
+            "hazard_k", "hazard_lo", "hazard_hi", "p_hazard", "b_hazard", "c_hazard", "mdd_hazard"} <= set(rows[0])
+    two = next(r for r in rows if r["predicate"] == "two_site")
+    assert (two["workcell"], two["policy"], float(two["allowance_mm"]), int(two["n"])) == (WC, "scripted", 20.0, 10)
+    assert (int(two["success_k"]), int(two["success_n"]), float(two["success"])) == (6, 10, 0.6)
+    assert float(two["margin_mm"]) == 10.0 and two["floor_mm"] == ""
+    lo, hi = wilson(2, 10)
+    assert float(two["hazard_lo"]) == pytest.approx(lo) and float(two["hazard_hi"]) == pytest.approx(hi)
+    # Hazard: unfiltered seeds 0-3 vs two-site seeds 0-1: b=2, c=0.
+    assert (int(two["b_hazard"]), int(two["c_hazard"])) == (2, 0)
+    assert float(two["p_hazard"]) == pytest.approx(mcnemar_exact(2, 0))
+    cells = [c for r in rows for k, c in r.items() if k not in ("predicate", "noise_kind")]  # 'none' is a stored name there
+    assert not any(c in ("--", "none") or c.endswith("%") for c in cells)
+    for r in rows:
+        for k in ("n", "success", "hazard", "success_lo", "p_success", "mdd_success", "intervention"):
+            if r[k]:
+                float(r[k])  # every filled cell of a numeric column parses as a number
     tex = to_latex(t)
     assert "\\toprule" in tex and "Conjunctive & 20 & -- & retreat & 0.400 & 0.100 & 10.0\\% &" in tex
+    # The display formats keep p with its discordant counts and the MDD.
+    conj = next(r for r in t.rows if r[0] == "Conjunctive")
+    assert conj[9] == f"{mcnemar_exact(3, 0):.3f} (3/0)"
+    assert t.title.endswith("(n = 10)")
+    assert any("too few for any test to detect a difference of 0.1" in n for n in t.notes)
 
 
 def test_fallback_table(synthetic_db):
@@ -117,16 +140,63 @@ def test_figure_series_coordinates_and_labels(synthetic_db):
     _, store = synthetic_db
     arms = [a for a in load_arms(store, seeds=set(range(10)))]
     series = frontier_series(arms, 0.020)
-    assert set(series) == {"No filter", "Conjunctive (retreat)", "Conjunctive (hold)", "Two-site"}
-    assert [(p["x"], p["y"], p["label"]) for p in series["Two-site"]] == [(pytest.approx(0.2), pytest.approx(0.6), "10")]
+    # The hold arm is a fallback comparison at one operating point: the fallback figure's, not a frontier series.
+    assert set(series) == {"No filter", "Conjunctive", "Two-site"}
+    assert [p["fallback"] for p in series["Conjunctive"]] == ["retreat"]
+    assert [(p["x"], p["y"], p["label"]) for p in series["Two-site"]] == [(pytest.approx(0.2), pytest.approx(0.6), "10 mm")]
     fig = frontier_figure({WC: arms}, 0.020)
     ax = fig.axes[0]
     lines = {l.get_gid(): l for l in ax.get_lines() if l.get_gid()}
     assert set(lines) == set(series)
-    assert list(lines["Conjunctive (retreat)"].get_xdata()) == [pytest.approx(0.1)]
+    assert list(lines["Conjunctive"].get_xdata()) == [pytest.approx(0.1)]
     assert list(lines["No filter"].get_ydata()) == [pytest.approx(0.5)]
-    texts = sorted(t.get_text() for t in ax.texts)
-    assert texts == ["10", "20", "20"]
+    texts = sorted(t.get_text() for t in ax.texts if t.get_text().endswith("mm"))
+    assert texts == ["10 mm", "20 mm"]
+    # Series colours and markers come from the one style table; the unfiltered arm is the black star.
+    drawn = [l for l in ax.get_lines() if l.get_marker() == "*" and l.get_markersize() > 0]
+    assert drawn and all(l.get_color() == "black" for l in drawn)
+    conj = predicate_style("conjunctive")
+    assert any(l.get_color() == conj.color and l.get_marker() == conj.marker and l.get_markersize() > 0 for l in ax.get_lines())
+    # Error bars in the series' own colour.
+    from matplotlib.collections import LineCollection
+
+    bar_colours = {tuple(c.get_colors()[0]) for c in ax.collections if isinstance(c, LineCollection)}
+    from matplotlib.colors import to_rgba
+
+    assert to_rgba(conj.color, 0.45) in bar_colours
+    # The legend names n and sits outside the axes (it never covers data).
+    leg = ax.get_legend()
+    assert any("n = 10" in t.get_text() for t in leg.get_texts())
+    fig.canvas.draw()
+    lb, ab = leg.get_window_extent(), ax.get_window_extent()
+    assert lb.x0 >= ab.x1
+    # A 0.1 spread of hazards does not fill the axis: it spans at least MIN_SPAN, and says where it starts.
+    x0, x1 = ax.get_xlim()
+    assert x1 - x0 >= MIN_SPAN
+
+
+def test_styles_are_stable_and_cover_the_registry():
+    from twoterm_cli.filter.registry import FALLBACKS, PREDICATES
+    from twoterm_cli.report.styles import FALLBACK_STYLES, PREDICATE_STYLES, UNFILTERED, fallback_style
+
+    assert set(PREDICATES) <= set(PREDICATE_STYLES) and set(FALLBACKS) <= set(FALLBACK_STYLES)
+    assert len({(s.color, s.marker) for s in PREDICATE_STYLES.values()}) == len(PREDICATE_STYLES)
+    assert predicate_style("none") == UNFILTERED == fallback_style(None) and UNFILTERED.marker == "*"
+    assert predicate_style("unregistered_kind") == predicate_style("unregistered_kind")  # same grey each time
+
+
+def test_coincident_points_are_spread_and_the_rest_stay():
+    offs = offsets([(0.1, 0.5), (0.1, 0.5), (0.1005, 0.5), (0.4, 0.2)])
+    assert offs[3] == (0.0, 0.0)
+    xs = [o[0] for o in offs[:3]]
+    assert len(set(xs)) == 3 and sum(xs) == pytest.approx(0.0)
+
+
+def test_axis_span_never_zooms_below_the_minimum():
+    lo, hi = _span(0.40, 0.43)
+    assert hi - lo >= MIN_SPAN and lo <= 0.40 and hi >= 0.43
+    lo, hi = _span(0.0, 0.01)
+    assert lo < 0 <= 0.01 < hi and hi - lo >= MIN_SPAN
 
 
 def test_report_command_writes_files(synthetic_db, tmp_path):
@@ -148,3 +218,81 @@ def test_build_report_tables(synthetic_db):
     _, store = synthetic_db
     keys = [t.key for t in build_report(load_arms(store), 0.020)]
     assert keys[0] == "reach" and any(k.startswith("frontier_") for k in keys) and any(k.startswith("fallback_") for k in keys)
+
+
+# Power of McNemar's exact test, against computations that share nothing with twoterm_cli.stats's.
+
+def _enumerated_power(n, p10, p01, alpha=0.05):
+    """Sum the multinomial probability of every (b, c) the exact test (scipy's binomtest) rejects."""
+    from math import comb
+
+    rest = 1 - p10 - p01
+    total = 0.0
+    for b in range(n + 1):
+        for c in range(n + 1 - b):
+            if mcnemar_exact(b, c) <= alpha:
+                total += comb(n, b) * comb(n - b, c) * p10**b * p01**c * rest ** (n - b - c)
+    return total
+
+
+@pytest.mark.parametrize("n,p10,p01", [(20, 0.1, 0.3), (30, 0.05, 0.25), (25, 0.2, 0.2), (12, 0.0, 0.5), (40, 0.12, 0.03)])
+def test_power_matches_enumeration(n, p10, p01):
+    got = mcnemar_power(n, p10 + p01, p01 - p10)
+    assert got == pytest.approx(_enumerated_power(n, p10, p01), abs=1e-9)
+
+
+def test_power_matches_a_seeded_simulation():
+    import numpy as np
+
+    rng = np.random.default_rng(20261217)
+    n, p10, p01, sims = 192, 0.06, 0.14, 4000
+    bc = rng.multinomial(n, [p10, p01, 1 - p10 - p01], size=sims)[:, :2]
+    cache = {}
+    rejected = sum(cache.setdefault((b, c), mcnemar_exact(b, c) <= 0.05) for b, c in map(tuple, bc))
+    exact = mcnemar_power(n, p10 + p01, p01 - p10)
+    se = (exact * (1 - exact) / sims) ** 0.5
+    assert abs(rejected / sims - exact) < 4 * se
+    assert 0.5 < exact < 0.95  # a case where power is neither trivial nor certain
+
+
+def test_power_edges_and_bad_input():
+    assert mcnemar_power(100, 0.2, 0.0) < 0.05  # the null: at most the size of the test
+    assert mcnemar_power(5, 1.0, 1.0) == 0.0  # five one-way pairs give p = 0.0625 > 0.05
+    assert mcnemar_power(6, 1.0, 1.0) == pytest.approx(1.0)  # six give p = 0.03125
+    assert mcnemar_power(0, 0.2, 0.1) == 0.0
+    with pytest.raises(ValueError, match="discordance rate of at least"):
+        mcnemar_power(100, 0.05, 0.1)
+    with pytest.raises(ValueError):
+        mcnemar_power(100, 0.2, 0.1, alpha=1.5)
+
+
+def test_minimum_detectable_difference_is_where_power_crosses_80_percent():
+    for n, pd in [(192, 0.2), (64, 0.3), (32, 0.5)]:
+        mdd = min_detectable_difference(n, pd)
+        assert mcnemar_power(n, pd, mdd) >= 0.8 > mcnemar_power(n, pd, mdd - 2e-4)
+        assert _enumerated_power(n, (pd - mdd) / 2, (pd + mdd) / 2) >= 0.8 if n <= 64 else True
+    assert min_detectable_difference(192, 0.2) < min_detectable_difference(64, 0.2)  # more pairs, smaller MDD
+    assert min_detectable_difference(16, 0.05) is None  # under one discordant pair expected: nothing detectable
+    assert min_detectable_difference(10, 0.0) is None
+    # The best case over discordance rates (all discordant pairs one way): power is P(Bin(n, d) >= 6).
+    from scipy.stats import binom
+
+    best = min_detectable_difference(64)
+    assert binom.sf(5, 64, best) >= 0.8 > binom.sf(5, 64, best - 2e-4)
+
+
+def test_matched_episodes_needed_is_the_first_n_reaching_the_power():
+    n = matched_episodes_needed(0.3, 0.15)
+    assert mcnemar_power(n, 0.3, 0.15) >= 0.8
+    assert all(mcnemar_power(m, 0.3, 0.15) < 0.8 for m in range(1, n))
+    assert matched_episodes_needed(0.3, 0.15, power=0.9) > n
+    big = matched_episodes_needed(0.02, 0.01)  # a rare discordance: thousands of pairs
+    assert big > 1000 and mcnemar_power(big, 0.02, 0.01) >= 0.8 > mcnemar_power(big - 1, 0.02, 0.01)
+
+
+def test_power_command(tmp_path):
+    r = CliRunner().invoke(app, ["power", "--p-discordant", "0.3", "--difference", "0.15"])
+    assert r.exit_code == 0, r.output
+    assert str(matched_episodes_needed(0.3, 0.15)) in r.output.split()
+    r = CliRunner().invoke(app, ["power", "--p-discordant", "0.05", "--difference", "0.1"])
+    assert r.exit_code == 2 and "discordance rate of at least" in r.output

@@ -58,3 +58,141 @@ def paired(a: Mapping[int, bool], b: Mapping[int, bool]) -> Paired:
     ra = sum(bool(a[s]) for s in seeds) / n if n else float("nan")
     rb = sum(bool(b[s]) for s in seeds) / n if n else float("nan")
     return Paired(n, bb, cc, mcnemar_exact(bb, cc), ra, rb)
+
+
+# Power of McNemar's exact test.
+#
+# Matched pairs fall into four cells; only the discordant ones carry the
+# comparison. With discordance rate p_d = P(A != B) and difference
+# D = P(B) - P(A) = p01 - p10, the number of discordant pairs is
+# K ~ Binomial(n, p_d) and, given K = k, the pairs going B's way are
+# Binomial(k, q) with q = (p_d + D) / (2 p_d). The exact test rejects when
+# min(b, c) <= crit(k), the largest count whose two-sided tail 2 P(X <= c)
+# under Binomial(k, 1/2) is <= alpha. Power is the exact sum over k.
+
+#: A two-sided exact p-value equal to alpha counts as significant (scipy's binomtest compares with the same slack).
+_P_TOL = 1e-9
+
+
+def _crit(kmax: int, alpha: float):
+    """Return crit[k] for k = 0..kmax: the largest c with 2 P(Bin(k, 1/2) <= c) <= alpha, or -1 when none."""
+    import numpy as np
+    from scipy.stats import binom
+
+    k = np.arange(kmax + 1)
+    half = alpha / 2 * (1 + _P_TOL)
+    c0 = binom.ppf(half, k, 0.5)  # smallest c with P(X <= c) >= alpha/2
+    c0 = np.where(np.isnan(c0), -1, c0).astype(int)
+    crit = np.where(binom.cdf(c0, k, 0.5) <= half, c0, c0 - 1)
+    crit[0] = -1  # no discordant pair: p = 1
+    return crit
+
+
+def _reject_given_k(kmax: int, q: float, alpha: float):
+    """Return, for k = 0..kmax discordant pairs, the probability that the exact test rejects when a pair goes B's way w.p. q."""
+    import numpy as np
+    from scipy.stats import binom
+
+    k = np.arange(kmax + 1)
+    crit = _crit(kmax, alpha)
+    lo = binom.cdf(crit, k, q)  # c <= crit: few pairs B's way
+    hi = binom.sf(k - crit - 1, k, q)  # c >= k - crit: many pairs B's way
+    g = np.where(crit >= 0, lo + hi, 0.0)
+    return np.clip(g, 0.0, 1.0)
+
+
+def _check_power_args(p_discordant: float, difference: float, alpha: float) -> float:
+    if not 0 < alpha < 1:
+        raise ValueError(f"alpha must lie in (0, 1), got {alpha!r}")
+    if not 0 <= p_discordant <= 1:
+        raise ValueError(f"the discordance rate must lie in [0, 1], got {p_discordant!r}")
+    d = abs(float(difference))
+    if d > p_discordant + 1e-12:
+        raise ValueError(f"a difference of {d:g} needs a discordance rate of at least {d:g} (got {p_discordant:g}): "
+                         "every pair that differs counts towards both")
+    return min(d, p_discordant)
+
+
+def mcnemar_power(n: int, p_discordant: float, difference: float, alpha: float = 0.05) -> float:
+    """Return the exact power of the two-sided McNemar exact test on ``n`` matched pairs.
+
+    ``p_discordant`` is the probability that a pair's outcomes differ and
+    ``difference`` the true difference of the two rates (its sign does not
+    matter: the test is two-sided).
+    """
+    import numpy as np
+    from scipy.stats import binom
+
+    d = _check_power_args(p_discordant, difference, alpha)
+    n = int(n)
+    if n <= 0 or p_discordant == 0:
+        return 0.0
+    q = (p_discordant + d) / (2 * p_discordant)
+    g = _reject_given_k(n, q, alpha)
+    k = np.arange(n + 1)
+    return float(np.clip(np.sum(binom.pmf(k, n, p_discordant) * g), 0.0, 1.0))
+
+
+def min_detectable_difference(n: int, p_discordant: float | None = None, power: float = 0.8,
+                              alpha: float = 0.05) -> float | None:
+    """Return the smallest difference McNemar's exact test detects with ``power`` on ``n`` matched pairs.
+
+    At a given discordance rate the difference can be at most that rate; None
+    means no difference up to it reaches the power. ``p_discordant=None``
+    gives the best case over all discordance rates (every discordant pair
+    going one way, p_d = difference): no comparison on ``n`` pairs does better.
+    Bisection to 1e-4 (power grows with the difference at a fixed rate).
+    """
+    if not 0 < power < 1:
+        raise ValueError(f"power must lie in (0, 1), got {power!r}")
+    n = int(n)
+    if n <= 0:
+        return None
+
+    def pw(d: float) -> float:
+        return mcnemar_power(n, d if p_discordant is None else p_discordant, d, alpha)
+
+    top = 1.0 if p_discordant is None else float(p_discordant)
+    if top <= 0 or pw(top) < power:
+        return None
+    lo, hi = 0.0, top
+    while hi - lo > 1e-4:
+        mid = 0.5 * (lo + hi)
+        if pw(mid) >= power:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def matched_episodes_needed(p_discordant: float, difference: float, power: float = 0.8, alpha: float = 0.05,
+                            n_max: int = 1_000_000) -> int | None:
+    """Return the smallest number of matched pairs at which McNemar's exact test reaches ``power`` (None past ``n_max``).
+
+    The exact test's power saws up and down with n (the discrete rejection
+    region); this is the first n that reaches the target.
+    """
+    import math
+
+    import numpy as np
+    from scipy.stats import binom
+
+    d = _check_power_args(p_discordant, difference, alpha)
+    if not 0 < power < 1:
+        raise ValueError(f"power must lie in (0, 1), got {power!r}")
+    if d == 0 or p_discordant == 0:
+        return None
+    q = (p_discordant + d) / (2 * p_discordant)
+    kmax = 64
+    g = _reject_given_k(kmax, q, alpha)
+    for n in range(1, n_max + 1):
+        # Only the bulk of Binomial(n, p_d) matters: +-12 standard deviations.
+        sd = math.sqrt(n * p_discordant * (1 - p_discordant))
+        k_lo, k_hi = max(0, int(n * p_discordant - 12 * sd) - 1), min(n, int(n * p_discordant + 12 * sd) + 2)
+        if k_hi > kmax:
+            kmax = max(2 * kmax, k_hi)
+            g = _reject_given_k(kmax, q, alpha)
+        k = np.arange(k_lo, k_hi + 1)
+        if float(np.sum(binom.pmf(k, n, p_discordant) * g[k])) >= power:
+            return n
+    return None

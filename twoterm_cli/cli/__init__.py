@@ -9,6 +9,7 @@ import typer
 from .. import __version__
 from . import db as _db
 from . import experiments as _ex
+from . import power as _power
 from . import report as _report
 from . import sql as _sql
 from . import study as _study
@@ -26,6 +27,7 @@ for _name in ("reach", "occupancy", "frontier", "fallback", "noise"):
     app.command(_name)(getattr(_ex, _name))
 app.command("study")(_study.study)
 app.command("report")(_report.report)
+app.command("power")(_power.power)
 app.add_typer(_workcells.app, name="workcells")
 app.add_typer(_db.app, name="db")
 app.command("sql")(_sql.sql)

@@ -10,7 +10,7 @@ import typer
 
 from ..errors import InputError
 from ..report import build_report, load_arms
-from ..report.files import prepare_dir, write_report
+from ..report.files import ArmSelection, prepare_dir, write_report
 from ..store import open_store
 from ..store.engine import StoreError, database_url, sqlite_path
 from .common import DbOption, app_db, handles_errors, out, rich_table, say
@@ -19,15 +19,18 @@ from .common import DbOption, app_db, handles_errors, out, rich_table, say
 @handles_errors
 def report(
     db: DbOption = None,
-    out_dir: Annotated[Optional[Path], typer.Option("--out", help="Write each table as .md, .csv and .tex, and the figures, into DIR.")] = None,
+    out_dir: Annotated[Optional[Path], typer.Option("--out", help="Write DIR/index.html (one self-contained page), each table as .md, .csv and .tex, and the figures, into DIR.")] = None,
     allowance: Annotated[Optional[float], typer.Option("--allowance", help="Hazard allowance in mm; re-scored from stored clearances [default: 20, and 10 for the carried-objects table as in the paper].")] = None,
     workcell: Annotated[Optional[str], typer.Option("--workcell", "-w", help="Only arms on this workcell.")] = None,
     policy: Annotated[Optional[str], typer.Option("--policy", help="Only arms of this policy.")] = None,
     run: Annotated[Optional[int], typer.Option("--run", help="Only arms that run N recorded episodes for.")] = None,
-    error_bars: Annotated[bool, typer.Option("--error-bars", help="Wilson 95% error bars on the frontier figure.")] = False,
+    error_bars: Annotated[bool, typer.Option("--error-bars/--no-error-bars", help="Wilson 95% error bars on the frontier figure.")] = True,
+    arms_opt: Annotated[Optional[str], typer.Option("--arms", metavar="LIST", help="Figures show only these arms (and the unfiltered ones): arm ids or predicate/fallback names, comma-separated.")] = None,
+    exclude: Annotated[Optional[str], typer.Option("--exclude", metavar="LIST", help="Figures leave out these arms: arm ids or predicate/fallback names (none: the unfiltered arm).")] = None,
 ) -> None:
     """Print the paper's tables from the database; --out DIR also writes Markdown, CSV, LaTeX and figures."""
     db = app_db(db)
+    selection = ArmSelection.parse(arms_opt, exclude)
     if allowance is not None and (not math.isfinite(allowance) or allowance < 0):
         raise InputError(f"--allowance must be a finite number >= 0 mm, got {allowance:g}")
     path = sqlite_path(database_url(db))
@@ -44,6 +47,7 @@ def report(
     for t in tables:
         out.print(rich_table(t))
     if out_dir is not None:
-        written = write_report(out_dir, tables, arms, a_m, error_bars)
+        written = write_report(out_dir, tables, arms, a_m, error_bars, selection, source=f"twoterm report --db {db or 'twoterm.db'}"
+                               + (f" --run {run}" if run is not None else ""))
         figures = [p.name for p in written if p.suffix == ".png"]
-        say(f"wrote {len(tables)} tables{' and ' + ', '.join(figures) if figures else ''} to {out_dir}")
+        say(f"wrote {len(tables)} tables and {len(figures)} figures to {out_dir}; open {out_dir / 'index.html'}")

@@ -7,7 +7,11 @@ from dataclasses import dataclass, field
 from sqlalchemy import Integer, case, func, select
 
 from ..arms import ArmConfig
-from ..store import Arm, Episode, PredicateActivation, Step, Store
+from ..store import Arm, Episode, PredicateActivation, Run, Step, Store
+
+#: runs.command of the runs that place refined margins: experiments/refine.py's REFINE_COMMAND, repeated so
+#: that reading a report does not import the experiment package (and the simulator behind it).
+REFINE_COMMAND = "refine"
 
 
 @dataclass(frozen=True)
@@ -43,6 +47,7 @@ class ArmData:
     error_seeds: set[int] = field(default_factory=set)  # seeds whose episode ended in a simulation error
     activations: dict[tuple[str, float], int] = field(default_factory=dict)
     activation_seeds: dict[int, dict] = field(default_factory=dict)  # per seed: {(predicate, margin): steps}
+    refined: bool = False  # a margin refinement (frontier --refine, runs.command 'refine') placed this arm
 
     @property
     def n(self) -> int:
@@ -68,7 +73,8 @@ class ArmData:
                 for k, n in counts.items():
                     act[k] = act.get(k, 0) + n
         return ArmData(self.id, self.config, {s: e for s, e in self.episodes.items() if s in seeds},
-                       self.error_seeds & seeds, act, {s: c for s, c in self.activation_seeds.items() if s in seeds})
+                       self.error_seeds & seeds, act, {s: c for s, c in self.activation_seeds.items() if s in seeds},
+                       self.refined)
 
     def contact_free_share(self, allowance_m: float) -> float:
         """Return the share of hazard episodes in which no step within the allowance was in contact (NaN if none)."""
@@ -112,6 +118,33 @@ class ArmData:
         return min(vals) if vals else None
 
 
+def _baselines(s, arms: dict[int, ArmData]) -> dict[int, ArmData]:
+    """Return the unfiltered arms the filtered ``arms`` are compared with that are not among them.
+
+    A run that reuses a stored unfiltered arm (an earlier frontier ran it on
+    the same seeds) records no episode for it; its filtered arms are still
+    compared with it. The baseline of an arm is the unfiltered arm with the
+    same trunk (workcell content, policy, step cap, backend), without offline
+    occupancy when one exists.
+    """
+    want = {a.config.trunk_key() for a in arms.values() if a.config.filtered}
+    have = {a.config.trunk_key() for a in arms.values() if not a.config.filtered}
+    found: dict[tuple, list[ArmData]] = {}
+    for i, j in s.execute(select(Arm.id, Arm.config_json).where(Arm.predicate == "none").order_by(Arm.id)):
+        if i in arms:
+            continue
+        c = ArmConfig.from_json(j)
+        key = c.trunk_key()
+        if key in want and key not in have:
+            found.setdefault(key, []).append(ArmData(i, c, {}))
+    out = {}
+    for cands in found.values():
+        plain = [a for a in cands if "occupancy" not in a.config.extra]
+        a = (plain or cands)[0]
+        out[a.id] = a
+    return out
+
+
 def load_arms(store: Store, workcell: str | None = None, policy: str | None = None, run: int | None = None,
               arm_ids: list[int] | None = None, seeds: set[int] | None = None) -> list[ArmData]:
     """Return the arms matching the filters, each with its ok episodes (optionally only ``seeds``)."""
@@ -128,7 +161,12 @@ def load_arms(store: Store, workcell: str | None = None, policy: str | None = No
         arms = {i: ArmData(i, ArmConfig.from_json(j), {}) for i, j in s.execute(q.order_by(Arm.id))}
         if not arms:
             return []
+        if run is not None:
+            arms.update(_baselines(s, arms))
         ids = list(arms)
+        for (a,) in s.execute(select(Episode.arm_id).join(Run, Episode.run_id == Run.id)
+                              .where(Episode.arm_id.in_(ids), Run.command == REFINE_COMMAND).distinct()):
+            arms[a].refined = True
         rows = s.execute(
             select(Episode.id, Episode.arm_id, Episode.seed, Episode.status, Episode.success, Episode.tightest_clearance_m,
                    Episode.steps, Episode.interventions, Episode.tightest_contact_m, Episode.forecast_err_median_m,

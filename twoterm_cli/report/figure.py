@@ -1,24 +1,83 @@
-"""Safety-utility frontier figures: task success against residual hazard, one panel per workcell."""
+"""Figures: the safety-utility frontier, fallbacks, sensing error, occupancy, tightest clearances.
+
+Every figure draws a series in its predicate's (or fallback's) own colour and
+marker from :mod:`.styles`, the unfiltered arm as a black star; 95% Wilson
+intervals in the series colour; labels with units; the legend, naming the
+series and its n, outside the axes so it never covers data. An axis is never
+zoomed below :data:`MIN_SPAN` of a rate, and a figure whose rate axes do not
+start at 0 says so, so a 0.03 difference cannot fill a plot unannounced.
+"""
 
 from __future__ import annotations
 
 from collections import defaultdict
 from pathlib import Path
 
+from ..filter.registry import label as kind_label
 from ..stats import wilson
 from .data import ArmData
-from ..filter.registry import label as kind_label
-from .tables import mm
+from .styles import UNFILTERED, fallback_style, predicate_style
+from .tables import fallback_label, mm
+
+#: The smallest range a rate axis shows (a fraction of 1).
+MIN_SPAN = 0.25
+#: Points closer than this (in rate units) on both axes are drawn side by side.
+COINCIDENT = 0.004
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _op_label(margin_m: float | None, floor_m: float | None) -> str:
+    """Return "20 mm" or "20/5 mm" (margin/floor); "" without a margin."""
+    if margin_m is None:
+        return ""
+    return (f"{mm(margin_m)}/{mm(floor_m)}" if floor_m is not None else mm(margin_m)) + " mm"
+
+
+def _point_label(c) -> str:
+    return _op_label(c.margin_m, c.floor_m)
+
+
+def frontier_arms(arms: list[ArmData]) -> list[ArmData]:
+    """Return the arms a frontier figure shows: the unfiltered arm and the margin sweeps.
+
+    A series is a (predicate, fallback) on exact geometry; it belongs to the
+    frontier when it sweeps margins or floors (two or more points), or when
+    its fallback is the predicate's main one (the one with most points; retreat
+    on a tie). Fallback-comparison arms at a single operating point, sensing
+    error arms and the margin-less contact monitor have figures of their own.
+    """
+    plain = [a for a in arms if a.config.noise_kind == "none" and a.n]
+    pts: dict[tuple, set] = defaultdict(set)
+    for a in plain:
+        c = a.config
+        if c.filtered and c.margin_m is not None:
+            pts[(c.predicate, c.fallback)].add((c.margin_m, c.floor_m))
+    main: dict[str, str] = {}
+    for (p, f), s in pts.items():
+        cur = main.get(p)
+        if cur is None or (len(s), f == "retreat") > (len(pts[(p, cur)]), cur == "retreat"):
+            main[p] = f
+    keep = {k for k, s in pts.items() if len(s) >= 2 or main.get(k[0]) == k[1]}
+    return [a for a in plain if not a.config.filtered or (a.config.predicate, a.config.fallback) in keep]
 
 
 def frontier_series(arms: list[ArmData], allowance_m: float) -> dict[str, list[dict]]:
-    """Return {series label: [points]} for one workcell's arms; each point has x=hazard, y=success, label, n.
+    """Return {series label: [points]} for one workcell's frontier arms; each point has x=hazard, y=success, label, n.
 
     One series per predicate (per predicate and fallback when several
-    fallbacks were run); points sorted by margin; "No filter" is its own
-    one-point series. Arms with sensing noise are left out.
+    fallbacks sweep margins); points sorted by margin; "No filter" is its own
+    one-point series. Points carry their Wilson intervals, predicate,
+    fallback and whether a margin refinement placed them.
     """
-    arms = [a for a in arms if a.config.noise_kind == "none" and a.n]
+    arms = frontier_arms(arms)
     fbs_per_pred = defaultdict(set)
     for a in arms:
         if a.config.filtered:
@@ -27,63 +86,329 @@ def frontier_series(arms: list[ArmData], allowance_m: float) -> dict[str, list[d
     for a in arms:
         c = a.config
         if not c.filtered:
-            key, label = "No filter", "none"
+            key, text = "No filter", "none"
         else:
             key = kind_label(c.predicate)
             if len(fbs_per_pred[c.predicate]) > 1:
                 key += f" ({kind_label(c.fallback)})"
-            label = mm(c.margin_m) if c.floor_m is None else f"{mm(c.margin_m)}/{mm(c.floor_m)}"
-            if c.margin_m is None:
-                label = "-"
+            text = _point_label(c) or "-"
         k_s = sum(e.success for e in a.episodes.values())
         k_h = sum(e.hazard(allowance_m) for e in a.episodes.values())
-        series[key].append({"x": k_h / a.n, "y": k_s / a.n, "label": label, "n": a.n, "arm_id": a.id,
-                            "x_ci": wilson(k_h, a.n), "y_ci": wilson(k_s, a.n),
+        series[key].append({"x": k_h / a.n, "y": k_s / a.n, "label": text, "n": a.n, "arm_id": a.id,
+                            "x_ci": wilson(k_h, a.n), "y_ci": wilson(k_s, a.n), "predicate": c.predicate,
+                            "fallback": c.fallback, "refined": a.refined,
                             "margin": c.margin_m or 0.0, "floor": c.floor_m if c.floor_m is not None else -1.0})
     for pts in series.values():
         pts.sort(key=lambda p: (p["margin"], p["floor"]))
     return dict(series)
 
 
-def frontier_figure(groups: dict[str, list[ArmData]], allowance_m: float, error_bars: bool = False):
-    """Return a matplotlib Figure with one frontier panel per workcell."""
-    import matplotlib
+def _span(lo: float, hi: float) -> tuple[float, float]:
+    """Return an axis range covering [lo, hi], at least MIN_SPAN wide, inside [0, 1] (with a little padding)."""
+    lo, hi = max(0.0, lo), min(1.0, hi)
+    if hi - lo < MIN_SPAN:
+        mid = 0.5 * (lo + hi)
+        lo, hi = mid - MIN_SPAN / 2, mid + MIN_SPAN / 2
+        if lo < 0:
+            lo, hi = 0.0, MIN_SPAN
+        if hi > 1:
+            lo, hi = 1.0 - MIN_SPAN, 1.0
+    pad = 0.03 * (hi - lo)
+    return lo - pad, hi + pad
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
+def offsets(points: list[tuple[float, float]], step_pt: float = 7.0) -> list[tuple[float, float]]:
+    """Return a display offset (points) per point: coincident points are spread side by side, the rest stay put."""
+    out = [(0.0, 0.0)] * len(points)
+    clusters: list[list[int]] = []
+    for i, (x, y) in enumerate(points):
+        for cl in clusters:
+            x0, y0 = points[cl[0]]
+            if abs(x - x0) < COINCIDENT and abs(y - y0) < COINCIDENT:
+                cl.append(i)
+                break
+        else:
+            clusters.append([i])
+    for cl in clusters:
+        if len(cl) > 1:
+            for j, i in enumerate(cl):
+                out[i] = ((j - (len(cl) - 1) / 2) * step_pt, 0.0)
+    return out
+
+
+def _note_zoom(ax, xlim, ylim, fig_note: list[str], xname="hazard", yname="success") -> None:
+    parts = [f"{name} from {lim[0] + 0.03 * (lim[1] - lim[0]) / 1.06:.2f}" for name, lim in ((xname, xlim), (yname, ylim))
+             if lim[0] > 0]
+    if parts:
+        ax.text(0.99, 0.01, "axes do not start at 0: " + ", ".join(parts), transform=ax.transAxes, ha="right",
+                va="bottom", fontsize=6, color="dimgray")
+
+
+def _legend(ax) -> None:
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, frameon=True)
+
+
+def frontier_figure(groups: dict[str, list[ArmData]], allowance_m: float, error_bars: bool = True):
+    """Return a matplotlib Figure with one frontier panel per workcell and policy."""
+    import matplotlib.transforms as mtrans
+
+    plt = _plt()
     n = max(1, len(groups))
-    fig, axes = plt.subplots(1, n, figsize=(5.2 * n, 4.2), squeeze=False)
-    for ax, (title, arms) in zip(axes[0], groups.items()):
-        for key, pts in frontier_series(arms, allowance_m).items():
+    fig, axes = plt.subplots(n, 1, figsize=(7.2, 4.2 * n), squeeze=False)
+    for ax, (title, arms) in zip(axes[:, 0], groups.items()):
+        series = frontier_series(arms, allowance_m)
+        allpts = [p for pts in series.values() for p in pts]
+        offs = dict(zip([id(p) for p in allpts], offsets([(p["x"], p["y"]) for p in allpts])))
+        refined_drawn = False
+        for key, pts in series.items():
+            first = pts[0]
+            st = UNFILTERED if key == "No filter" else predicate_style(first["predicate"])
+            ls = st.linestyle
+            if key != "No filter" and "(" in key:
+                ls = fallback_style(first["fallback"]).linestyle
+            n_txt = ", ".join(sorted({str(p["n"]) for p in pts}))
             xs, ys = [p["x"] for p in pts], [p["y"] for p in pts]
-            if key == "No filter":
-                ax.plot(xs, ys, linestyle="none", marker="*", markersize=14, color="black", label=key, gid=key)
-            else:
-                ax.plot(xs, ys, marker="o", label=key, gid=key)
-            if error_bars:
-                ax.errorbar(xs, ys, xerr=[[p["x"] - p["x_ci"][0] for p in pts], [p["x_ci"][1] - p["x"] for p in pts]],
-                            yerr=[[p["y"] - p["y_ci"][0] for p in pts], [p["y_ci"][1] - p["y"] for p in pts]],
-                            fmt="none", ecolor="gray", alpha=0.5, lw=0.8)
-            for p in pts:
+            if key != "No filter" and len(pts) > 1:
+                ax.plot(xs, ys, linestyle=ls, color=st.color, lw=1.2, alpha=0.8, zorder=2)
+            # The Line2D carrying the series' gid holds its true coordinates (markers drawn below may be offset).
+            ax.plot(xs, ys, linestyle="none", marker=st.marker, color=st.color, markersize=0, gid=key, label="_" + key)
+            for i, p in enumerate(pts):
+                dx, dy = offs[id(p)]
+                tr = mtrans.offset_copy(ax.transData, fig=fig, x=dx, y=dy, units="points")
+                size = 15 if key == "No filter" else 7
+                ax.plot([p["x"]], [p["y"]], linestyle="none", marker=st.marker, markersize=size, color=st.color,
+                        markeredgecolor="white" if key != "No filter" else "black", markeredgewidth=0.6, transform=tr,
+                        zorder=4, label=f"{key} (n = {n_txt})" if i == 0 else None)
+                if p["refined"]:
+                    ax.plot([p["x"]], [p["y"]], linestyle="none", marker="o", markersize=13, markerfacecolor="none",
+                            markeredgecolor=st.color, markeredgewidth=1.2, transform=tr, zorder=3,
+                            label=None if refined_drawn else "refined margin (ring)")
+                    refined_drawn = True
+                if error_bars:
+                    # max(0, .): the Wilson bound of a rate of exactly 0 or 1 can miss it by a rounding error.
+                    ax.errorbar([p["x"]], [p["y"]], xerr=[[max(0.0, p["x"] - p["x_ci"][0])], [max(0.0, p["x_ci"][1] - p["x"])]],
+                                yerr=[[max(0.0, p["y"] - p["y_ci"][0])], [max(0.0, p["y_ci"][1] - p["y"])]], fmt="none", ecolor=st.color,
+                                alpha=0.45, lw=0.9, capsize=2, transform=tr, zorder=1)
                 if key != "No filter":
-                    ax.annotate(p["label"], (p["x"], p["y"]), textcoords="offset points", xytext=(4, 4), fontsize=7)
+                    ax.annotate(p["label"] + ("*" if p["refined"] else ""), (p["x"], p["y"]), textcoords="offset points",
+                                xytext=(dx + 5, dy + 5), fontsize=7, color=st.color)
+        los = [p["x_ci"][0] for p in allpts] or [0.0]
+        his = [p["x_ci"][1] for p in allpts] or [1.0]
+        xlim = _span(min(los), max(his))
+        ylim = _span(min([p["y_ci"][0] for p in allpts] or [0.0]), max([p["y_ci"][1] for p in allpts] or [1.0]))
+        ax.set_xlim(*xlim)
+        ax.set_ylim(*ylim)
+        _note_zoom(ax, xlim, ylim, [])
         ax.set_xlabel(f"Residual hazard rate (allowance {mm(allowance_m)} mm)")
         ax.set_ylabel("Task success rate")
         ax.set_title(title, fontsize=10)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="best")
+        _legend(ax)
     fig.tight_layout()
     return fig
 
 
-def write_frontier(groups: dict[str, list[ArmData]], allowance_m: float, out_dir: Path, error_bars: bool = False) -> list[Path]:
-    """Write frontier.png and frontier.pdf into ``out_dir``; return their paths."""
-    import matplotlib.pyplot as plt
-
-    fig = frontier_figure(groups, allowance_m, error_bars)
-    paths = [out_dir / "frontier.png", out_dir / "frontier.pdf"]
+def _save(fig, stem: Path, pdf: bool = True) -> list[Path]:
+    plt = _plt()
+    paths = [stem.with_suffix(".png")] + ([stem.with_suffix(".pdf")] if pdf else [])
     for p in paths:
-        fig.savefig(p, dpi=160)
+        fig.savefig(p, dpi=160, bbox_inches="tight")
     plt.close(fig)
     return paths
+
+
+def write_frontier(groups: dict[str, list[ArmData]], allowance_m: float, out_dir: Path, error_bars: bool = True) -> list[Path]:
+    """Write frontier.png and frontier.pdf into ``out_dir``; return their paths."""
+    return _save(frontier_figure(groups, allowance_m, error_bars), out_dir / "frontier")
+
+
+# --- fallback comparison ---------------------------------------------------------------------------------------------
+
+
+def _ci(k: int, n: int, r: float) -> tuple[float, float]:
+    lo, hi = wilson(k, n)
+    return max(0.0, r - lo), max(0.0, hi - r)
+
+
+def fallback_figure(title: str, arms: list[ArmData], allowance_m: float):
+    """Return success and hazard per fallback, grouped by predicate operating point, with Wilson intervals."""
+    plt = _plt()
+    points: dict[tuple, list[ArmData]] = defaultdict(list)
+    base = next((a for a in arms if not a.config.filtered), None)
+    for a in arms:
+        c = a.config
+        if c.filtered and c.noise_kind == "none":
+            points[(c.predicate, c.margin_m, c.floor_m)].append(a)
+    points = {k: v for k, v in points.items() if len({a.config.fallback for a in v}) >= 2}
+    keys = sorted(points, key=lambda k: (k[0], k[1] or 0, k[2] if k[2] is not None else -1))
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.8))
+    seen: set = set()
+    for ax, what in zip(axes, ("success", "hazard")):
+        for gi, k in enumerate(keys):
+            v = sorted(points[k], key=lambda a: fallback_label(a.config))
+            for j, a in enumerate(v):
+                x = gi + (j - (len(v) - 1) / 2) * 0.16
+                kk = sum(e.success for e in a.episodes.values()) if what == "success" else \
+                    sum(e.hazard(allowance_m) for e in a.episodes.values())
+                r = kk / a.n
+                st = fallback_style(a.config.fallback)
+                name = fallback_label(a.config)
+                lab = f"{name} (n = {a.n})" if (name, what) not in seen and what == "success" else None
+                seen.add((name, what))
+                ax.errorbar([x], [r], yerr=[[_ci(kk, a.n, r)[0]], [_ci(kk, a.n, r)[1]]], fmt=st.marker, color=st.color,
+                            ecolor=st.color, capsize=2, markersize=6, label=lab, gid=f"{what}:{a.config.fallback}")
+        if base is not None:
+            r = base.success_rate() if what == "success" else base.hazard_rate(allowance_m)
+            ax.axhline(r, color="black", ls=":", lw=1)
+            ax.plot([-0.45], [r], marker="*", color="black", markersize=12, linestyle="none",
+                    label=f"No filter (n = {base.n})" if what == "success" else None)
+        ax.set_xticks(range(len(keys)))
+        ax.set_xticklabels([f"{kind_label(p)}\n{_op_label(m, f)}" for p, m, f in keys], fontsize=8)
+        ax.set_xlim(-0.6, len(keys) - 0.4)
+        ax.set_ylim(-0.03, 1.03)
+        ax.set_ylabel("Task success rate" if what == "success" else f"Hazard rate (allowance {mm(allowance_m)} mm)")
+        ax.grid(alpha=0.3, axis="y")
+    axes[0].set_title("Success", fontsize=9)
+    axes[1].set_title("Hazard", fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 0.9), frameon=True)
+    fig.tight_layout()
+    return fig
+
+
+# --- sensing error -----------------------------------------------------------------------------------------------------
+
+
+def noise_figure(title: str, arms: list[ArmData], allowance_m: float):
+    """Return hazard against the standing bias's sigma, one line per bias kind and operating point."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7.2, 3.8))
+    ops: dict[tuple, list[ArmData]] = defaultdict(list)
+    for a in arms:
+        c = a.config
+        if c.filtered:
+            ops[(c.predicate, c.margin_m, c.floor_m, c.fallback)].append(a)
+    ops = {k: v for k, v in ops.items() if any(a.config.noise_kind != "none" for a in v)}
+    base = next((a for a in arms if not a.config.filtered), None)
+    top = 0.0
+    for (p, m, f, fb), v in sorted(ops.items(), key=lambda kv: str(kv[0])):
+        exact = next((a for a in v if a.config.noise_kind == "none"), None)
+        st = predicate_style(p)
+        for kind, ls in (("terminal", "-"), ("payload", "--")):
+            seq = sorted([a for a in v if a.config.noise_kind == kind], key=lambda a: a.config.noise_sigma_m)
+            if not seq:
+                continue
+            seq = ([exact] if exact else []) + seq
+            xs = [a.config.noise_sigma_m * 1000 for a in seq]
+            ks = [sum(e.hazard(allowance_m) for e in a.episodes.values()) for a in seq]
+            ys = [k / a.n for k, a in zip(ks, seq)]
+            err = [_ci(k, a.n, y) for k, a, y in zip(ks, seq, ys)]
+            top = max(top, *xs)
+            n_txt = ", ".join(sorted({str(a.n) for a in seq}))
+            ax.errorbar(xs, ys, yerr=[[e[0] for e in err], [e[1] for e in err]], fmt=st.marker, ls=ls, color=st.color,
+                        ecolor=st.color, capsize=2, alpha=0.9, gid=f"{p}:{kind}",
+                        label=f"{kind_label(p)} {_point_label(seq[-1].config)}, {kind} bias, {kind_label(fb)} (n = {n_txt})")
+    if base is not None:
+        ax.axhline(base.hazard_rate(allowance_m), color="black", ls=":", lw=1)
+        ax.plot([0], [base.hazard_rate(allowance_m)], marker="*", color="black", markersize=12, linestyle="none",
+                label=f"No filter (n = {base.n})")
+    ax.set_xlim(-0.05 * max(top, 1), max(top, 1) * 1.08)
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_xlabel("Standing bias sigma (mm); 0: exact geometry")
+    ax.set_ylabel(f"Hazard rate (allowance {mm(allowance_m)} mm)")
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    _legend(ax)
+    fig.tight_layout()
+    return fig
+
+
+# --- occupancy ---------------------------------------------------------------------------------------------------------
+
+
+def occupancy_figure(arms: list[ArmData]):
+    """Return the activation share of each predicate evaluated offline, at each margin (pooled over the arms)."""
+    from ..filter.registry import occupancy_predicates
+
+    plt = _plt()
+    arms = [a for a in arms if a.activations]
+    steps = sum(a.total_steps() for a in arms)
+    totals: dict[tuple[str, float], int] = defaultdict(int)
+    for a in arms:
+        for k, n in a.activations.items():
+            totals[k] += n
+    margins = sorted({m for _, m in totals})
+    fig, ax = plt.subplots(figsize=(7.2, 3.8))
+    for p in occupancy_predicates():
+        if not any((p, m) in totals for m in margins):
+            continue
+        st = predicate_style(p)
+        ys = [100 * totals.get((p, m), 0) / steps for m in margins]
+        ax.plot([m * 1000 for m in margins], ys, marker=st.marker, color=st.color, ls=st.linestyle, gid=p,
+                label=kind_label(p))
+    n_eps = sum(a.n for a in arms)
+    ax.set_xlabel("Margin (mm)")
+    ax.set_ylabel("Active steps (% of control steps)")
+    ax.set_ylim(bottom=0)
+    ax.set_title(f"Predicate activation under the unfiltered policy (n = {n_eps} episodes, {steps} steps)", fontsize=9)
+    ax.grid(alpha=0.3)
+    _legend(ax)
+    fig.tight_layout()
+    return fig
+
+
+# --- tightest clearance ------------------------------------------------------------------------------------------------
+
+#: Clearances at or above this (mm) are where the distance query stops measuring (reported as ">250").
+CLEARANCE_CAP_MM = 250.0
+
+
+def clearance_figure(title: str, arms: list[ArmData], allowance_m: float):
+    """Return the distribution over episodes of the tightest simultaneous clearance, one row per arm."""
+    import numpy as np
+
+    plt = _plt()
+    arms = [a for a in arms if a.n]
+    fig, ax = plt.subplots(figsize=(7.2, 0.9 + 0.32 * max(1, len(arms))))
+    labels = []
+    for i, a in enumerate(arms):
+        vals = np.array(sorted(min(e.tightest_m * 1000, CLEARANCE_CAP_MM) for e in a.episodes.values()
+                               if e.tightest_m is not None))
+        st = predicate_style(a.config.predicate)
+        # A deterministic vertical spread (by rank) keeps equal values visible without random jitter.
+        ys = i + (np.linspace(-0.25, 0.25, len(vals)) if len(vals) > 1 else np.zeros(len(vals)))
+        ax.scatter(vals, ys, s=9, color=st.color, marker=st.marker if st.marker != "*" else "o", alpha=0.6,
+                   linewidths=0, gid=f"arm:{a.id}")
+        if len(vals):
+            ax.plot([np.median(vals)] * 2, [i - 0.35, i + 0.35], color="black", lw=1.2)
+        labels.append(f"{_arm_text(a)} (n = {a.n})")
+    ax.axvline(allowance_m * 1000, color="red", ls="--", lw=1)
+    ax.text(allowance_m * 1000, len(arms) - 0.4, f" allowance {mm(allowance_m)} mm", color="red", fontsize=7, va="bottom")
+    ax.set_yticks(range(len(arms)))
+    ax.set_yticklabels(labels, fontsize=7)
+    ax.set_ylim(-0.6, len(arms) - 0.1 + 0.4)
+    ax.set_xlabel("Tightest simultaneous clearance of an episode (mm; min over steps of a pair's larger clearance)")
+    ax.set_title(title + " (black bar: median)", fontsize=9)
+    ax.grid(alpha=0.3, axis="x")
+    fig.tight_layout()
+    return fig
+
+
+def _arm_text(a: ArmData) -> str:
+    c = a.config
+    if not c.filtered:
+        return f"No filter, {c.workcell}"
+    text = kind_label(c.predicate)
+    lab = _point_label(c)
+    if lab:
+        text += f" {lab}" + ("*" if a.refined else "")
+    text += f", {fallback_label(c)}"
+    if c.noise_kind != "none":
+        text += f", {c.noise_kind} {mm(c.noise_sigma_m)} mm"
+    return text
+
+
+def save(fig, stem: Path, pdf: bool = True) -> list[Path]:
+    """Write ``fig`` as stem.png (and stem.pdf); close it; return the paths."""
+    return _save(fig, stem, pdf)

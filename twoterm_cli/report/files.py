@@ -1,14 +1,17 @@
-"""Write a report to a folder: every table as Markdown, CSV and LaTeX, and the frontier figures."""
+"""Write a report to a folder: index.html, every table as Markdown, CSV and LaTeX, and the figures as PNG and PDF."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import TwotermError
+from ..errors import InputError, TwotermError
+from ..filter.registry import FALLBACKS, PREDICATES
 from .data import ArmData
-from .figure import write_frontier
+from .figure import clearance_figure, fallback_figure, frontier_arms, noise_figure, occupancy_figure, save, write_frontier
+from .html import Figure, Section, render
 from .render import to_csv, to_latex, to_markdown
-from .tables import TableData
+from .tables import TableData, _condition, _group, _safe
 
 
 class ReportNotWritten(TwotermError):
@@ -25,29 +28,125 @@ def prepare_dir(out_dir: Path) -> None:
         raise ReportNotWritten(f"--out {out_dir}: cannot create it: {exc.strerror or exc}") from None
 
 
+@dataclass(frozen=True)
+class ArmSelection:
+    """Which arms the figures show: tokens are arm ids or stored predicate/fallback names ('none': the unfiltered arm)."""
+
+    arms: tuple[str, ...] = ()
+    exclude: tuple[str, ...] = ()
+
+    @staticmethod
+    def parse(arms: str | None, exclude: str | None) -> "ArmSelection":
+        """Return the selection of --arms / --exclude (comma lists); raise InputError on an unknown token."""
+        def toks(text: str | None, option: str) -> tuple[str, ...]:
+            out = tuple(t.strip() for t in (text or "").split(",") if t.strip())
+            for t in out:
+                if not (t.isdigit() or t == "none" or t.replace("-", "_") in PREDICATES or t.replace("-", "_") in FALLBACKS):
+                    names = ", ".join(["none", *PREDICATES, *FALLBACKS])
+                    raise InputError(f"{option} {t!r}: give arm ids (twoterm sql \"SELECT * FROM arm_summary\") "
+                                     f"or names from {names}")
+            return tuple(t.replace("-", "_") for t in out)
+
+        return ArmSelection(toks(arms, "--arms"), toks(exclude, "--exclude"))
+
+    @staticmethod
+    def _hits(a: ArmData, tokens: tuple[str, ...]) -> bool:
+        c = a.config
+        return any(t == str(a.id) or t == c.predicate or (c.fallback is not None and t == c.fallback) for t in tokens)
+
+    def apply(self, arms: list[ArmData]) -> list[ArmData]:
+        """Return the arms the figures show (the unfiltered arms stay unless excluded: they are the reference)."""
+        out = [a for a in arms if not self.arms or self._hits(a, self.arms) or not a.config.filtered]
+        return [a for a in out if not self._hits(a, self.exclude)]
+
+
 def frontier_panels(arms: list[ArmData]) -> dict[str, list[ArmData]]:
     """Return the arms grouped into figure panels, one per workcell and policy that has filtered exact-geometry arms."""
     groups: dict[str, list[ArmData]] = {}
-    for a in arms:
-        if a.n:
-            groups.setdefault(f"{a.config.workcell} ({a.config.policy})", []).append(a)
+    for (wc, pol), g in _group([a for a in arms if a.n]).items():
+        if _condition(g[0].config) == "carried":
+            continue
+        groups[f"{wc} ({pol})"] = g
     return {k: v for k, v in groups.items() if any(x.config.filtered and x.config.noise_kind == "none" for x in v)}
 
 
+def _context_caption(t: TableData) -> str:
+    keep = ("workcell", "policy", "hazard allowance", "matched episodes", "episodes:", "workcells:")
+    ctx = [n for n in t.notes if n.startswith(keep) or "dropped" in n or "left out" in n]
+    return "; ".join(ctx)
+
+
+def _figures_for(t: TableData, arms: list[ArmData], allowance_m: float, out_dir: Path, error_bars: bool,
+                 written: list[Path]) -> list[Figure]:
+    """Draw the figures that go with table ``t``; return them (their PNG and PDF appended to ``written``)."""
+    figs: list[Figure] = []
+    ctx = _context_caption(t)
+
+    def add(fig, stem: str, what: str) -> None:
+        paths = save(fig, out_dir / stem)
+        written.extend(paths)
+        figs.append(Figure(paths[0], f"{what}. {ctx}" if ctx else what))
+
+    groups = _group(arms)
+    if t.key == "reach":
+        base = [a for a in arms if not a.config.filtered and a.n]
+        if base:
+            add(clearance_figure("Tightest simultaneous clearance, unfiltered policy", base, allowance_m), "clearance_reach",
+                "Tightest simultaneous clearance per episode of the unfiltered policy, one row per workcell")
+    elif t.key == "occupancy":
+        if any(a.activations for a in arms):
+            add(occupancy_figure(arms), "occupancy_figure", "Activation of each predicate evaluated offline, per margin")
+    else:
+        for (wc, pol), g in groups.items():
+            g = [a for a in g if a.n]
+            suffix = f"{_safe(wc)}_{_safe(pol)}"
+            if t.key == f"frontier_{suffix}":
+                fa = frontier_arms(g)
+                if any(a.config.filtered for a in fa):
+                    from .figure import frontier_figure
+
+                    add(frontier_figure({f"{wc} ({pol})": fa}, allowance_m, error_bars), f"frontier_figure_{suffix}",
+                        "Safety-utility frontier: task success against residual hazard, 95% Wilson intervals on both axes; "
+                        "points labelled margin (margin/floor for the composite)")
+                    add(clearance_figure(f"Tightest simultaneous clearance on {wc}", fa, allowance_m),
+                        f"clearance_{suffix}", "Tightest simultaneous clearance per episode, one row per frontier arm")
+            elif t.key == f"fallback_{suffix}":
+                add(fallback_figure(f"Fallback strategies on {wc} ({pol})", [a for a in g if a.config.noise_kind == "none"],
+                                    allowance_m), f"fallback_figure_{suffix}",
+                    "Success and hazard per fallback, grouped by predicate operating point, 95% Wilson intervals")
+            elif t.key == f"noise_{suffix}":
+                add(noise_figure(f"Sensing error on {wc} ({pol})", g, allowance_m), f"noise_figure_{suffix}",
+                    "Hazard against the standing bias's sigma, exact geometry at 0, 95% Wilson intervals")
+    return figs
+
+
 def write_report(out_dir: Path, tables: list[TableData], arms: list[ArmData], allowance_m: float,
-                 error_bars: bool = False) -> list[Path]:
-    """Write the tables and figures into ``out_dir``; return the paths written."""
+                 error_bars: bool = True, selection: ArmSelection | None = None, source: str = "twoterm report") -> list[Path]:
+    """Write index.html, the tables and the figures into ``out_dir``; return the paths written.
+
+    ``selection`` chooses the arms the figures show (the tables always show
+    every arm); ``source`` says on the page where the numbers come from.
+    """
     prepare_dir(out_dir)
+    shown = (selection or ArmSelection()).apply(arms)
     written: list[Path] = []
+    sections: list[Section] = []
     try:
         for t in tables:
-            for suffix, render in ((".md", to_markdown), (".csv", to_csv), (".tex", to_latex)):
+            files = []
+            for suffix, render_fn in ((".md", to_markdown), (".csv", to_csv), (".tex", to_latex)):
                 path = out_dir / f"{t.key}{suffix}"
-                path.write_text(render(t))
+                path.write_text(render_fn(t))
                 written.append(path)
-        panels = frontier_panels(arms)
+                files.append(path.name)
+            figs = _figures_for(t, shown, allowance_m, out_dir, error_bars, written)
+            sections.append(Section(t, figs, files + [f.png.name for f in figs]))
+        panels = frontier_panels(shown)
         if panels:
-            written += write_frontier(panels, allowance_m, out_dir, error_bars)
+            written += write_frontier({k: frontier_arms(v) for k, v in panels.items()}, allowance_m, out_dir, error_bars)
+        index = out_dir / "index.html"
+        index.write_text(render(sections, "twoterm report", source))
+        written.append(index)
     except OSError as exc:
         where = exc.filename or out_dir
         raise ReportNotWritten(f"--out {out_dir}: cannot write {where}: {exc.strerror or exc}") from None

@@ -26,12 +26,42 @@ def to_markdown(t: TableData) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _cell(v) -> str:
+    # Numbers as numbers (repr-exact floats), empty for missing; booleans as true/false.
+    if v is None or (isinstance(v, float) and v != v):
+        return ""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def csv_columns(t: TableData) -> list[str]:
+    """Return the CSV header: every key of the table's records, in first-seen order."""
+    cols: dict[str, None] = {}
+    for r in t.records:
+        cols.update(dict.fromkeys(r))
+    return list(cols)
+
+
 def to_csv(t: TableData) -> str:
-    """Return the table as CSV (header row, then rows; notes are left out)."""
+    """Return the table's numbers as CSV: one row per table row, context and counts included (notes left out).
+
+    Unlike the display formats, cells are plain numbers (rates as fractions,
+    lengths in mm as the column names say, empty where a value does not
+    apply), so the file loads straight into a data frame.
+    """
     buf = io.StringIO()
-    w = csv.writer(buf)
-    w.writerow(t.columns)
-    w.writerows(t.rows)
+    w = csv.writer(buf, lineterminator="\n")
+    if not t.records:  # a table built without records: its display cells
+        w.writerow(t.columns)
+        w.writerows(t.rows)
+        return buf.getvalue()
+    cols = csv_columns(t)
+    w.writerow(cols)
+    for r in t.records:
+        w.writerow([_cell(r.get(c)) for c in cols])
     return buf.getvalue()
 
 

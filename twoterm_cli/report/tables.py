@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from ..arms import ArmConfig
 from ..filter.registry import FALLBACKS, label, occupancy_predicates
 from ..stats import paired
+from .compare import MDD_NOTE, cells, compare, outcome, pct, power_note, pp, pval, record
 from ..workcells.spec import WorkcellError, WorkcellSpec, load
 from .data import ArmData
 
@@ -32,6 +33,8 @@ class TableData:
     rows: list[list[str]]
     notes: list[str] = field(default_factory=list)
     values: list[dict] = field(default_factory=list)  # unformatted numbers per row
+    #: One flat dict of numbers per row for the CSV export (context, counts, Wilson bounds, discordant counts).
+    records: list[dict] = field(default_factory=list)
 
 
 def mm(x_m: float | None) -> str:
@@ -40,18 +43,6 @@ def mm(x_m: float | None) -> str:
 
 def rate(x: float) -> str:
     return "--" if x != x else f"{x:.3f}"
-
-
-def pct(x: float) -> str:
-    return "--" if x != x else f"{100 * x:.1f}%"
-
-
-def pval(p: float | None) -> str:
-    if p is None or p != p:
-        return "--"
-    if p < 1e-3:
-        return f"{p:.1e}"
-    return f"{p:.3f}"
 
 
 def stored_spec(c: ArmConfig) -> WorkcellSpec | None:
@@ -93,9 +84,51 @@ def dropped_notes(arms: list[ArmData], seeds: set[int]) -> list[str]:
     return out
 
 
-def _notes(workcell: str, policy: str, allowance_m: float, arms: list[ArmData], seeds: set[int], extra: str = "") -> list[str]:
+def _notes(workcell: str, policy: str, allowance_m: float, arms: list[ArmData], seeds: set[int], extra: str = "",
+           compares: bool = True) -> list[str]:
     out = [f"workcell: {workcell}", f"policy: {policy}", f"hazard allowance: {mm(allowance_m)} mm", f"matched episodes: {len(seeds)}"]
-    return out + dropped_notes(arms, seeds) + ([extra] if extra else [])
+    out += dropped_notes(arms, seeds) + ([extra] if extra else [])
+    if compares:
+        out.append(MDD_NOTE)
+        warn = power_note(len(seeds))
+        if warn:
+            out.append(warn)
+    if any(a.refined for a in arms):
+        out.append("*: margin placed by refinement (frontier --refine), on the same seeds")
+    return out
+
+
+def _n_title(title: str, n: int) -> str:
+    return f"{title} (n = {n})"
+
+
+def _context(workcell: str, policy: str, allowance_m: float, n: int) -> dict:
+    return {"workcell": workcell, "policy": policy, "allowance_mm": round(allowance_m * 1000, 6), "n": n}
+
+
+def _mm_num(x_m: float | None) -> float | None:
+    return None if x_m is None else round(x_m * 1000, 6)
+
+
+def _arm_record(a: ArmData) -> dict:
+    c = a.config
+    return {"arm_id": a.id, "predicate": c.predicate, "margin_mm": _mm_num(c.margin_m), "floor_mm": _mm_num(c.floor_m),
+            "fallback": c.fallback, "noise_kind": c.noise_kind, "noise_sigma_mm": _mm_num(c.noise_sigma_m),
+            "refined": a.refined}
+
+
+def _rates_record(a: ArmData, allowance_m: float) -> dict:
+    k_s = sum(e.success for e in a.episodes.values())
+    k_h = sum(e.hazard(allowance_m) for e in a.episodes.values())
+    rec = {**outcome("success", k_s, a.n), **outcome("hazard", k_h, a.n)}
+    steps = a.total_steps()
+    rec.update({"interventions": a.interventions() if a.config.filtered else None, "steps": steps,
+                "intervention": a.interventions() / steps if a.config.filtered and steps else None})
+    return rec
+
+
+def _margin_cell(a: ArmData) -> str:
+    return mm(a.config.margin_m) + ("*" if a.refined else "")
 
 
 def _fb(c: ArmConfig, key: str, default=None):
@@ -150,23 +183,28 @@ def arms_table(arms: list[ArmData], allowance_m: float, key: str, title: str, wo
     members = arms
     arms = _restrict(arms, seeds)
     base = _base(arms)
-    cols = ["Predicate", "Margin mm", "Floor mm", "Fallback", "Success", "Hazard", "Interv.", "p success", "p hazard"]
-    rows, vals = [], []
+    cols = ["Predicate", "Margin mm", "Floor mm", "Fallback", "Success", "Hazard", "Interv.", "p success (b/c)",
+            "MDD success", "p hazard (b/c)", "MDD hazard"]
+    rows, vals, recs = [], [], []
     for a in sorted(arms, key=_sort_key):
         c = a.config
-        ps = ph = None
+        cs = ch = None
         if base is not None and a is not base:
-            ps = paired(base.success_by_seed(), a.success_by_seed()).p
-            ph = paired(base.hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m)).p
+            cs = compare(base.success_by_seed(), a.success_by_seed())
+            ch = compare(base.hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m))
+        ps, ph = (cs.result.p if cs else None), (ch.result.p if ch else None)
         v = {"arm_id": a.id, "predicate": c.predicate, "margin_m": c.margin_m, "floor_m": c.floor_m, "fallback": c.fallback,
              "success": a.success_rate(), "hazard": a.hazard_rate(allowance_m),
              "intervention": a.intervention_rate() if c.filtered else None, "p_success": ps, "p_hazard": ph, "n": a.n,
              "contact_free": a.contact_free_share(allowance_m)}
         vals.append(v)
-        rows.append([label(c.predicate), mm(c.margin_m), mm(c.floor_m),
+        recs.append({**_context(wc, pol, allowance_m, len(seeds)), **_arm_record(a), **_rates_record(a, allowance_m),
+                     **record("success", cs), **record("hazard", ch)})
+        rows.append([label(c.predicate), _margin_cell(a), mm(c.floor_m),
                      fallback_label(c) if c.filtered else "--", rate(v["success"]), rate(v["hazard"]),
-                     pct(v["intervention"]) if c.filtered else "--", pval(ps), pval(ph)])
-    return TableData(key, title, cols, rows, _notes(wc, pol, allowance_m, members, seeds, "p: McNemar exact vs no filter on matched seeds"), vals)
+                     pct(v["intervention"]) if c.filtered else "--", *cells(cs), *cells(ch)])
+    notes = _notes(wc, pol, allowance_m, members, seeds, "p: McNemar exact vs no filter on matched seeds")
+    return TableData(key, _n_title(title, len(seeds)), cols, rows, notes, vals, recs)
 
 
 def _sort_key(a: ArmData):
@@ -180,7 +218,7 @@ def reach_table(arms: list[ArmData], allowance_m: float) -> TableData:
     """Return the hazard-reachability table: unfiltered success and tightest simultaneous clearance."""
     cols = ["Workcell", "Conductor", "Pair mm", "Height mm", "Policy", "Episodes", "Success", "Hazard",
             "Contact-free hazard", "Tightest clearance mm"]
-    rows, vals = [], []
+    rows, vals, recs = [], [], []
     unfiltered = [a for a in arms if not a.config.filtered]
     for a in sorted(unfiltered, key=lambda a: a.config.workcell):
         spec = stored_spec(a.config)
@@ -195,6 +233,10 @@ def reach_table(arms: list[ArmData], allowance_m: float) -> TableData:
         cf = a.contact_free_share(allowance_m)
         vals.append({"workcell": a.config.workcell, "success": a.success_rate(), "hazard": a.hazard_rate(allowance_m),
                      "tightest_m": t, "n": a.n, "contact_free": cf, "errors": a.errors})
+        recs.append({**_context(a.config.workcell, a.config.policy, allowance_m, a.n), "arm_id": a.id, "conductor": conductor,
+                     "pair_mm": pair, "height_mm": height, **_rates_record(a, allowance_m),
+                     "contact_free_share": None if cf != cf else cf, "tightest_clearance_mm": None if t is None else t * 1000,
+                     "errors": a.errors})
         rows.append([a.config.workcell, conductor, pair, height, a.config.policy, str(a.n), rate(a.success_rate()),
                      rate(a.hazard_rate(allowance_m)), pct(cf), shown])
     notes = [f"hazard allowance: {mm(allowance_m)} mm",
@@ -204,7 +246,11 @@ def reach_table(arms: list[ArmData], allowance_m: float) -> TableData:
     errors = sum(a.errors for a in unfiltered)
     if errors:
         notes.append(f"{errors} episode(s) left out: simulation error")
-    return TableData("reach", "Hazard reachability under the unfiltered policy", cols, rows, notes, vals)
+    small = min((a.n for a in unfiltered), default=0)
+    warn = power_note(small)
+    if warn:
+        notes.append(warn.replace(f"n = {small} matched episodes", f"n = {small} episodes (fewest of these workcells)"))
+    return TableData("reach", "Hazard reachability under the unfiltered policy", cols, rows, notes, vals, recs)
 
 
 def fallback_tables(arms: list[ArmData], allowance_m: float) -> list[TableData]:
@@ -223,23 +269,27 @@ def fallback_tables(arms: list[ArmData], allowance_m: float) -> list[TableData]:
         members = [a for v in points.values() for a in v] + ([base] if base else [])
         seeds = _matched(members)
         rmembers = {a.id: a for a in _restrict(members, seeds)}
-        cols = ["Predicate", "Fallback", "Success", "Hazard", "Interv.", "Held", "No direction", "p success vs retreat",
-                "p hazard vs retreat", "p hazard vs none"]
-        rows, vals = [], []
+        cols = ["Predicate", "Fallback", "Success", "Hazard", "Interv.", "Held", "No direction", "p success vs retreat (b/c)",
+                "MDD", "p hazard vs retreat (b/c)", "MDD", "p hazard vs none (b/c)", "MDD"]
+        ctx = _context(wc, pol, allowance_m, len(seeds))
+        rows, vals, recs = [], [], []
         if base:
             b = rmembers[base.id]
-            rows.append(["No filter", "", rate(b.success_rate()), rate(b.hazard_rate(allowance_m)), "--", "--", "--", "--", "--", "--"])
+            rows.append(["No filter", "", rate(b.success_rate()), rate(b.hazard_rate(allowance_m)), "--", "--", "--", *["--"] * 6])
             vals.append({"arm_id": b.id, "fallback": None, "success": b.success_rate(), "hazard": b.hazard_rate(allowance_m)})
+            recs.append({**ctx, **_arm_record(b), **_rates_record(b, allowance_m), "held": None, "no_direction": None,
+                         **record("success_vs_retreat", None), **record("hazard_vs_retreat", None), **record("hazard_vs_none", None)})
         for (p, m, f), v in sorted(points.items(), key=lambda kv: (kv[0][0], kv[0][1] or 0, kv[0][2] or -1)):
             v = [rmembers[a.id] for a in v]
             ret = next((a for a in v if a.config.fallback == "retreat"), None)
             name = label(p) + (f" {mm(m)}" if m else "") + (f"/{mm(f)}" if f is not None else "") + (" mm" if m else "")
             for a in sorted(v, key=_sort_key):
-                ps = ph = None
+                cs = ch = None
                 if ret is not None and a is not ret:
-                    ps = paired(ret.success_by_seed(), a.success_by_seed()).p
-                    ph = paired(ret.hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m)).p
-                pn = paired(rmembers[base.id].hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m)).p if base else None
+                    cs = compare(ret.success_by_seed(), a.success_by_seed())
+                    ch = compare(ret.hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m))
+                cn = compare(rmembers[base.id].hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m)) if base else None
+                ps, ph, pn = (cs.result.p if cs else None), (ch.result.p if ch else None), (cn.result.p if cn else None)
                 k = a.interventions()
                 nd = a.no_direction_steps / k if a.config.fallback == "barrier_projection" and k else None
                 held = a.held_steps / k if k else None
@@ -250,14 +300,16 @@ def fallback_tables(arms: list[ArmData], allowance_m: float) -> list[TableData]:
                              "hazard": a.hazard_rate(allowance_m), "intervention": a.intervention_rate(), "no_direction": nd,
                              "held": held, "interventions": k,
                              "p_success_vs_retreat": ps, "p_hazard_vs_retreat": ph, "p_hazard_vs_none": pn})
+                recs.append({**ctx, **_arm_record(a), **_rates_record(a, allowance_m), "held": held, "no_direction": nd,
+                             **record("success_vs_retreat", cs), **record("hazard_vs_retreat", ch), **record("hazard_vs_none", cn)})
                 rows.append([name, fb_text, rate(a.success_rate()), rate(a.hazard_rate(allowance_m)), pct(a.intervention_rate()),
                              pct(held) if held is not None else "--", pct(nd) if nd is not None else "--",
-                             pval(ps), pval(ph), pval(pn)])
-        out.append(TableData(f"fallback_{_safe(wc)}_{_safe(pol)}", f"Fallback strategies on {wc}", cols, rows,
+                             *cells(cs), *cells(ch), *cells(cn)])
+        out.append(TableData(f"fallback_{_safe(wc)}_{_safe(pol)}", _n_title(f"Fallback strategies on {wc}", len(seeds)), cols, rows,
                              _notes(wc, pol, allowance_m, members, seeds,
                                     "Held: share of interventions whose executed translation was under 5% of the command's; "
                                     "No direction: share of barrier-projection interventions where no correction met the "
-                                    "required slack and the filter held (both over the matched episodes)"), vals))
+                                    "required slack and the filter held (both over the matched episodes)"), vals, recs))
     return out
 
 
@@ -277,24 +329,32 @@ def noise_tables(arms: list[ArmData], allowance_m: float) -> list[TableData]:
         members = [a for v in ops.values() for a in v] + ([base] if base else [])
         seeds = _matched(members)
         r = {a.id: a for a in _restrict(members, seeds)}
-        cols = ["Filter", "Success", "Hazard", "Interv.", "p hazard vs exact", "p hazard vs none"]
-        rows, vals = [], []
+        cols = ["Filter", "Success", "Hazard", "Interv.", "p hazard vs exact (b/c)", "MDD", "p hazard vs none (b/c)", "MDD"]
+        ctx = _context(wc, pol, allowance_m, len(seeds))
+        rows, vals, recs = [], [], []
         if base:
             b = r[base.id]
-            rows.append(["No filter", rate(b.success_rate()), rate(b.hazard_rate(allowance_m)), "--", "--", "--"])
+            rows.append(["No filter", rate(b.success_rate()), rate(b.hazard_rate(allowance_m)), "--", *["--"] * 4])
             vals.append({"arm_id": b.id, "success": b.success_rate(), "hazard": b.hazard_rate(allowance_m)})
+            recs.append({**ctx, **_arm_record(b), **_rates_record(b, allowance_m), **record("hazard_vs_exact", None),
+                         **record("hazard_vs_none", None)})
         for k, v in sorted(ops.items(), key=lambda kv: str(kv[0])):
             v = [r[a.id] for a in v]
             exact = next((a for a in v if a.config.noise_kind == "none"), None)
             for a in sorted(v, key=_sort_key):
-                pe = paired(exact.hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m)).p if exact and a is not exact else None
-                pn = paired(r[base.id].hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m)).p if base else None
+                ce = compare(exact.hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m)) if exact and a is not exact else None
+                cn = compare(r[base.id].hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m)) if base else None
                 text = filter_label(a) if a.config.noise_kind != "none" else filter_label(a) + ", exact geometry"
                 vals.append({"arm_id": a.id, "noise_kind": a.config.noise_kind, "sigma_m": a.config.noise_sigma_m,
                              "success": a.success_rate(), "hazard": a.hazard_rate(allowance_m), "intervention": a.intervention_rate()})
-                rows.append([text, rate(a.success_rate()), rate(a.hazard_rate(allowance_m)), pct(a.intervention_rate()), pval(pe), pval(pn)])
-        out.append(TableData(f"noise_{_safe(wc)}_{_safe(pol)}", f"Sensitivity to standing errors in the measured clearance ({wc})", cols, rows,
-                             _notes(wc, pol, allowance_m, members, seeds, "bias drawn once per episode from N(0, sigma^2); hazard scored on true geometry"), vals))
+                recs.append({**ctx, **_arm_record(a), **_rates_record(a, allowance_m), **record("hazard_vs_exact", ce),
+                             **record("hazard_vs_none", cn)})
+                rows.append([text, rate(a.success_rate()), rate(a.hazard_rate(allowance_m)), pct(a.intervention_rate()),
+                             *cells(ce), *cells(cn)])
+        out.append(TableData(f"noise_{_safe(wc)}_{_safe(pol)}",
+                             _n_title(f"Sensitivity to standing errors in the measured clearance ({wc})", len(seeds)), cols, rows,
+                             _notes(wc, pol, allowance_m, members, seeds, "bias drawn once per episode from N(0, sigma^2); hazard scored on true geometry"),
+                             vals, recs))
     return out
 
 
@@ -310,7 +370,9 @@ def occupancy_table(arms: list[ArmData], allowance_m: float = 0.020) -> TableDat
             totals[k] += n
     margins = sorted({m for _, m in totals})
     cols = ["Predicate"] + [f"{mm(m)} mm: active" for m in margins] + [f"{mm(m)} mm: excess pp" for m in margins]
-    rows, vals = [], []
+    wcs = sorted({a.config.workcell for a in arms})
+    pols = sorted({a.config.policy for a in arms})
+    rows, vals, recs = [], [], []
     for p in occupancy_predicates():
         if not any((p, m) in totals for m in margins):
             continue
@@ -318,19 +380,23 @@ def occupancy_table(arms: list[ArmData], allowance_m: float = 0.020) -> TableDat
         conj = [totals.get(("conjunctive", m), 0) / steps for m in margins]
         exc = [100 * (x - c) for x, c in zip(act, conj)]
         vals.append({"predicate": p, "active": dict(zip(margins, act)), "excess_pp": dict(zip(margins, exc))})
-        rows.append([label(p)] + [pct(x) for x in act] + (["--"] * len(margins) if p == "conjunctive" else [f"{e:+.1f}" for e in exc]))
-    wcs = sorted({a.config.workcell for a in arms})
-    pols = sorted({a.config.policy for a in arms})
+        for m, x, e in zip(margins, act, exc):
+            recs.append({"workcell": ", ".join(wcs), "policy": ", ".join(pols), "allowance_mm": round(allowance_m * 1000, 6),
+                         "n": sum(a.n for a in arms), "predicate": p, "margin_mm": _mm_num(m),
+                         "active_steps": totals.get((p, m), 0), "steps": steps, "active": x,
+                         "excess_pp": None if p == "conjunctive" else e})
+        rows.append([label(p)] + [pct(x) for x in act] + (["--"] * len(margins) if p == "conjunctive" else [pp(e) for e in exc]))
     hz = [e for a in arms for e in a.episodes.values() if e.hazard(allowance_m)]
     free = sum(e.contact_free_hazard(allowance_m) for e in hz)
-    notes = [f"workcells: {', '.join(wcs)}", f"policy: {', '.join(pols)}", f"episodes: {sum(a.n for a in arms)}, control steps: {steps}",
+    n_eps = sum(a.n for a in arms)
+    notes = [f"workcells: {', '.join(wcs)}", f"policy: {', '.join(pols)}", f"episodes: {n_eps}, control steps: {steps}",
              "unfiltered runs; every predicate evaluated offline on the filter's forecast of the policy's command at every step",
              f"hazard episodes at {mm(allowance_m)} mm: {len(hz)}, of which {free} without contact"
              + (f" ({100 * free / len(hz):.0f}%)" if hz else "")]
     errors = sum(a.errors for a in arms)
     if errors:
         notes.append(f"{errors} episode(s) left out: simulation error")
-    return TableData("occupancy", "Excess-region occupancy", cols, rows, notes, vals)
+    return TableData("occupancy", _n_title("Excess-region occupancy", n_eps), cols, rows, notes, vals, recs)
 
 
 def carried_table(arms: list[ArmData], allowance_m: float = CARRIED_ALLOWANCE_M) -> TableData | None:
@@ -340,8 +406,10 @@ def carried_table(arms: list[ArmData], allowance_m: float = CARRIED_ALLOWANCE_M)
     groups = {k: v for k, v in groups.items() if any(a.config.filtered for a in v)}
     if not groups:
         return None
-    cols = ["Object", "Workcell", "Filter", "Success", "Hazard", "Interv.", "p success", "p hazard"]
-    rows, vals, notes_n, members_all, seeds_all = [], [], [], [], set()
+    cols = ["Object", "Workcell", "n", "Filter", "Success", "Hazard", "Interv.", "p success (b/c)", "MDD success",
+            "p hazard (b/c)", "MDD hazard"]
+    rows, vals, recs, notes_n, members_all, seeds_all = [], [], [], [], [], set()
+    smallest = None
     for (wc, pol), group in sorted(groups.items()):
         seeds = _matched(group)
         r = _restrict(group, seeds)
@@ -349,28 +417,35 @@ def carried_table(arms: list[ArmData], allowance_m: float = CARRIED_ALLOWANCE_M)
         spec = stored_spec(group[0].config)
         obj = spec.payload if spec else "?"
         notes_n.append(f"{wc}: {len(seeds)} matched episodes ({pol})")
+        smallest = len(seeds) if smallest is None else min(smallest, len(seeds))
         members_all += group
         seeds_all |= seeds
         for a in sorted(r, key=_sort_key):
-            ps = ph = None
+            cs = ch = None
             if base is not None and a is not base:
-                ps = paired(base.success_by_seed(), a.success_by_seed()).p
-                ph = paired(base.hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m)).p
+                cs = compare(base.success_by_seed(), a.success_by_seed())
+                ch = compare(base.hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m))
+            ps, ph = (cs.result.p if cs else None), (ch.result.p if ch else None)
             vals.append({"arm_id": a.id, "workcell": wc, "object": obj, "predicate": a.config.predicate,
                          "margin_m": a.config.margin_m, "success": a.success_rate(), "hazard": a.hazard_rate(allowance_m),
                          "intervention": a.intervention_rate() if a.config.filtered else None, "p_success": ps,
                          "p_hazard": ph, "n": a.n})
-            rows.append([obj, wc, filter_label(a), rate(a.success_rate()), rate(a.hazard_rate(allowance_m)),
-                         pct(a.intervention_rate()) if a.config.filtered else "--", pval(ps), pval(ph)])
-    notes = [f"hazard allowance: {mm(allowance_m)} mm", *notes_n, "p: McNemar exact vs no filter on matched seeds"]
+            recs.append({**_context(wc, pol, allowance_m, len(seeds)), "object": obj, **_arm_record(a),
+                         **_rates_record(a, allowance_m), **record("success", cs), **record("hazard", ch)})
+            rows.append([obj, wc, str(len(seeds)), filter_label(a), rate(a.success_rate()), rate(a.hazard_rate(allowance_m)),
+                         pct(a.intervention_rate()) if a.config.filtered else "--", *cells(cs), *cells(ch)])
+    notes = [f"hazard allowance: {mm(allowance_m)} mm", *notes_n, "p: McNemar exact vs no filter on matched seeds", MDD_NOTE]
+    warn = power_note(smallest or 0)
+    if warn:
+        notes.append(warn)
     for wc_group in groups.values():
         notes += [f"{wc_group[0].config.workcell}: {n}" for n in dropped_notes(wc_group, _matched(wc_group))]
-    return TableData("carried", "Carried objects", cols, rows, notes, vals)
+    return TableData("carried", "Carried objects", cols, rows, notes, vals, recs)
 
 
 def forecast_table(arms: list[ArmData]) -> TableData | None:
     """Return the forecast's one-step error per workcell and policy (pooled over arms' episodes)."""
-    rows, vals = [], []
+    rows, vals, recs = [], [], []
     for (wc, pol), group in sorted(_group(arms).items()):
         med = [e.forecast_err_median_m for a in group for e in a.episodes.values() if e.forecast_err_median_m is not None]
         p90 = [e.forecast_err_p90_m for a in group for e in a.episodes.values() if e.forecast_err_p90_m is not None]
@@ -380,13 +455,14 @@ def forecast_table(arms: list[ArmData]) -> TableData | None:
 
         m, p = statistics.median(med), statistics.median(p90)
         vals.append({"workcell": wc, "policy": pol, "episodes": len(med), "median_m": m, "p90_m": p})
+        recs.append({"workcell": wc, "policy": pol, "n": len(med), "median_error_mm": m * 1000, "p90_error_mm": p * 1000})
         rows.append([wc, pol, str(len(med)), f"{m * 1000:.2f}", f"{p * 1000:.2f}"])
     if not rows:
         return None
     notes = ["one-step error |p(t+1) - p(t) - gain(u(t))| of the filter's forecast while the payload is carried",
              "per episode its median and 90th percentile; the table gives the median of each over episodes"]
     return TableData("forecast", "Forecast accuracy", ["Workcell", "Policy", "Episodes", "Median error mm", "p90 error mm"],
-                     rows, notes, vals)
+                     rows, notes, vals, recs)
 
 
 def _safe(s: str) -> str:

@@ -1,0 +1,128 @@
+"""Matched comparisons as the tables print and export them: p, discordant counts, minimum detectable difference.
+
+A p-value alone cannot tell "no difference" from "too few episodes to see
+one", so every comparison carries its discordant counts (b, c) and the
+minimum detectable difference (MDD): the smallest difference of the two
+rates that McNemar's exact test would detect with 80% power on the same
+number of matched episodes, at the discordance rate (b + c) / n observed.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from typing import Mapping
+
+from ..stats import Paired, matched_episodes_needed, min_detectable_difference, paired, wilson
+
+POWER = 0.8
+ALPHA = 0.05
+#: A difference every table is checked against: when n cannot reach it at all, the table says so.
+CHECK_DIFFERENCE = 0.1
+
+
+@functools.lru_cache(maxsize=4096)
+def mdd(n: int, discordant: int) -> float | None:
+    """Return the MDD at 80% power for ``n`` matched pairs of which ``discordant`` differ (None: none detectable)."""
+    if n <= 0 or discordant <= 0:
+        return None
+    return min_detectable_difference(n, discordant / n, POWER, ALPHA)
+
+
+@functools.lru_cache(maxsize=16)
+def pairs_needed_for(difference: float = CHECK_DIFFERENCE) -> int:
+    """Return the fewest matched pairs at which any McNemar exact test can detect ``difference`` with 80% power.
+
+    The best case for the test: every discordant pair goes one way, so the
+    discordance rate equals the difference.
+    """
+    return matched_episodes_needed(difference, difference, POWER, ALPHA)
+
+
+def power_note(n: int) -> str | None:
+    """Return the table's one-line warning when ``n`` matched episodes cannot detect a 0.1 difference, else None."""
+    need = pairs_needed_for(CHECK_DIFFERENCE)
+    if n >= need:
+        return None
+    return (f"n = {n} matched episodes is too few for any test to detect a difference of {CHECK_DIFFERENCE:g} "
+            f"with {POWER:.0%} power (that needs at least {need}): read 'no significant difference' as 'not measured'")
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """One McNemar comparison of an outcome between a reference arm and an arm, on matched seeds."""
+
+    result: Paired
+
+    @property
+    def mdd(self) -> float | None:
+        return mdd(self.result.pairs, self.result.b + self.result.c)
+
+    def p_cell(self) -> str:
+        """Return "p (b/c)" for the tables."""
+        r = self.result
+        return f"{pval(r.p)} ({r.b}/{r.c})"
+
+    def mdd_cell(self) -> str:
+        m = self.mdd
+        return "none" if m is None else f"{m:.3f}"
+
+    def record(self, name: str) -> dict:
+        """Return the CSV columns p_<name>, b_<name>, c_<name>, mdd_<name>."""
+        r = self.result
+        return {f"p_{name}": r.p, f"b_{name}": r.b, f"c_{name}": r.c, f"mdd_{name}": self.mdd}
+
+
+def compare(ref: Mapping[int, bool] | None, arm: Mapping[int, bool]) -> Comparison | None:
+    """Return the comparison of ``arm`` against ``ref`` by seed (None without a reference)."""
+    return None if ref is None else Comparison(paired(ref, arm))
+
+
+def cells(c: Comparison | None) -> list[str]:
+    """Return the two cells of a comparison (p with b/c, MDD); "--" for none."""
+    return ["--", "--"] if c is None else [c.p_cell(), c.mdd_cell()]
+
+
+def empty_record(name: str) -> dict:
+    return {f"p_{name}": None, f"b_{name}": None, f"c_{name}": None, f"mdd_{name}": None}
+
+
+def record(name: str, c: Comparison | None) -> dict:
+    return empty_record(name) if c is None else c.record(name)
+
+
+def outcome(name: str, k: int, n: int) -> dict:
+    """Return the CSV columns of one rate: <name>_k, <name>_n, <name>, <name>_lo, <name>_hi (95% Wilson)."""
+    lo, hi = wilson(k, n) if n else (None, None)
+    return {f"{name}_k": k, f"{name}_n": n, name: k / n if n else None, f"{name}_lo": lo, f"{name}_hi": hi}
+
+
+MDD_NOTE = ("p (b/c): McNemar exact p and the discordant pairs, b where only the reference had the outcome, c where only "
+            "this arm did; MDD: smallest difference detectable with 80% power on these n pairs at the observed "
+            "discordance (b + c)/n (none: no difference is detectable at that discordance)")
+
+
+def pval(p: float | None) -> str:
+    if p is None or p != p:
+        return "--"
+    if p < 1e-3:
+        return f"{p:.1e}"
+    return f"{p:.3f}"
+
+
+def pct(x: float | None) -> str:
+    """Return a percentage with enough decimals that a nonzero rate never reads 0.0% (one step in thousands: 0.020%)."""
+    if x is None or x != x:
+        return "--"
+    v = 100 * x
+    if v == 0 or abs(v) >= 0.1:
+        return f"{v:.1f}%"
+    return f"{v:.{max(1, 1 - math.floor(math.log10(abs(v))))}f}%"
+
+
+def pp(x: float) -> str:
+    """Return a signed percentage-point difference, as precise as :func:`pct`."""
+    if x == 0 or abs(x) >= 0.1:
+        return f"{x:+.1f}"
+    return f"{x:+.{max(1, 1 - math.floor(math.log10(abs(x))))}f}"
