@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from ..errors import InputError
-from ..stats import matched_episodes_needed, mcnemar_power, min_detectable_difference
+from ..stats import matched_episodes_needed, mcnemar_power
 from .common import handles_errors, say
 
 
@@ -47,6 +47,3 @@ def power(
     got = mcnemar_power(n, p_discordant, difference, alpha)
     say(f"{n} matched episodes (power {got:.3f} at alpha {alpha:g}, two-sided McNemar exact test; "
         f"discordance {p_discordant:g}, difference {difference:g})")
-    mdd = min_detectable_difference(n, p_discordant, target, alpha)
-    if mdd is not None:
-        say(f"with {n}: the smallest difference detectable at this discordance is {mdd:.3f}")
