@@ -117,7 +117,17 @@ def _span(lo: float, hi: float) -> tuple[float, float]:
     return lo - pad, hi + pad
 
 
-def offsets(points: list[tuple[float, float]], step_pt: float = 7.0) -> list[tuple[float, float]]:
+def clusters(points: list[tuple[float, float]]) -> list[int]:
+    """Return, per point, its rank among the points it coincides with (0 for the first or a lone point)."""
+    rank, seen = [], []
+    for x, y in points:
+        r = sum(1 for x0, y0 in seen if abs(x - x0) < COINCIDENT and abs(y - y0) < COINCIDENT)
+        rank.append(r)
+        seen.append((x, y))
+    return rank
+
+
+def offsets(points: list[tuple[float, float]], step_pt: float = 9.0) -> list[tuple[float, float]]:
     """Return a display offset (points) per point: coincident points are spread side by side, the rest stay put."""
     out = [(0.0, 0.0)] * len(points)
     clusters: list[list[int]] = []
@@ -159,6 +169,9 @@ def frontier_figure(groups: dict[str, list[ArmData]], allowance_m: float, error_
         series = frontier_series(arms, allowance_m)
         allpts = [p for pts in series.values() for p in pts]
         offs = dict(zip([id(p) for p in allpts], offsets([(p["x"], p["y"]) for p in allpts])))
+        # Labels of coincident points stack upwards, one line each, so "5 mm" and "10 mm" never overprint.
+        labelled = [p for p in allpts if p["predicate"] != "none"]
+        stack = dict(zip([id(p) for p in labelled], clusters([(p["x"], p["y"]) for p in labelled])))
         refined_drawn = False
         for key, pts in series.items():
             first = pts[0]
@@ -167,6 +180,8 @@ def frontier_figure(groups: dict[str, list[ArmData]], allowance_m: float, error_
             if key != "No filter" and "(" in key:
                 ls = fallback_style(first["fallback"]).linestyle
             n_txt = ", ".join(sorted({str(p["n"]) for p in pts}))
+            legend = f"{key} (n = {n_txt})" if key == "No filter" else \
+                f"{kind_label(first['predicate'])}, {kind_label(first['fallback'])} (n = {n_txt})"
             xs, ys = [p["x"] for p in pts], [p["y"] for p in pts]
             if key != "No filter" and len(pts) > 1:
                 ax.plot(xs, ys, linestyle=ls, color=st.color, lw=1.2, alpha=0.8, zorder=2)
@@ -178,7 +193,7 @@ def frontier_figure(groups: dict[str, list[ArmData]], allowance_m: float, error_
                 size = 15 if key == "No filter" else 7
                 ax.plot([p["x"]], [p["y"]], linestyle="none", marker=st.marker, markersize=size, color=st.color,
                         markeredgecolor="white" if key != "No filter" else "black", markeredgewidth=0.6, transform=tr,
-                        zorder=4, label=f"{key} (n = {n_txt})" if i == 0 else None)
+                        zorder=4, label=legend if i == 0 else None)
                 if p["refined"]:
                     ax.plot([p["x"]], [p["y"]], linestyle="none", marker="o", markersize=13, markerfacecolor="none",
                             markeredgecolor=st.color, markeredgewidth=1.2, transform=tr, zorder=3,
@@ -191,7 +206,7 @@ def frontier_figure(groups: dict[str, list[ArmData]], allowance_m: float, error_
                                 alpha=0.45, lw=0.9, capsize=2, transform=tr, zorder=1)
                 if key != "No filter":
                     ax.annotate(p["label"] + ("*" if p["refined"] else ""), (p["x"], p["y"]), textcoords="offset points",
-                                xytext=(dx + 5, dy + 5), fontsize=7, color=st.color)
+                                xytext=(max(dx, 0) + 6, 5 + 9 * stack[id(p)]), fontsize=7, color=st.color)
         los = [p["x_ci"][0] for p in allpts] or [0.0]
         his = [p["x_ci"][1] for p in allpts] or [1.0]
         xlim = _span(min(los), max(his))
