@@ -64,7 +64,7 @@ def study(protocol: Annotated[str, typer.Argument(metavar="PROTOCOL", help="A pr
     tables = build_report(arms, allowance)
     for t in tables:
         out.print(rich_table(t))
-    write_report(out_dir, tables, arms, allowance)
+    write_report(out_dir, tables, arms, allowance, source=f"twoterm study {protocol} (run {result.run_id})")
     if result.errors:
         error_line(f"{result.errors} episode(s) ended with a simulation error; the tables count them", "note:", "yellow")
     say(f"results: {store.display_url} (run {result.run_id}; {result.added} episodes added)")

@@ -363,7 +363,9 @@ def occupancy_figure(arms: list[ArmData]):
         ax.plot([m * 1000 for m in margins], ys, marker=st.marker, color=st.color, ls=st.linestyle, gid=p,
                 label=kind_label(p))
     n_eps = sum(a.n for a in arms)
-    ax.set_xlabel("Margin (mm)")
+    ax.set_xticks([m * 1000 for m in margins])
+    ax.set_xticklabels([f"{mm(m)} mm" for m in margins])
+    ax.set_xlabel("Margin")
     ax.set_ylabel("Active steps (% of control steps)")
     ax.set_ylim(bottom=0)
     ax.set_title(f"Predicate activation under the unfiltered policy (n = {n_eps} episodes, {steps} steps)", fontsize=9)
