@@ -121,6 +121,7 @@ def test_small_study_end_to_end_into_a_report(tmp_path, short_wc):
     names = {p.name for p in out.iterdir()}
     assert any(n.startswith("frontier_short") and n.endswith(".md") for n in names)
     assert any(n.startswith("fallback_short") for n in names) and "frontier.png" in names
+    assert "index.html" in names  # the one-page report (tests/test_report.py checks its content)
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 0 and "0 episodes added" in r.output
     # Bad input exits 2 before anything is written.
