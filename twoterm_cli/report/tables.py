@@ -1,10 +1,13 @@
 """The paper's tables, built from stored arms on matched seeds.
 
 Every table states its workcell, policy, allowance and number of matched
-episodes; rates are computed on the seeds that all arms of the table share,
-so McNemar's test compares the same episodes. Seeds a table drops (an episode
-that ended in a simulation error, or a seed not run on every arm) are counted
-in its notes, never silently.
+episodes (n, also in its title); each comparison gives McNemar's p with its
+discordant counts and the minimum detectable difference (see .compare), and
+each row a flat record of numbers for the CSV export. Rates are computed on
+the seeds that all arms of the table share, so McNemar's test compares the
+same episodes. Seeds a table drops (an episode that ended in a simulation
+error, or a seed not run on every arm) are counted in its notes, never
+silently.
 """
 
 from __future__ import annotations
@@ -14,7 +17,6 @@ from dataclasses import dataclass, field
 
 from ..arms import ArmConfig
 from ..filter.registry import FALLBACKS, label, occupancy_predicates
-from ..stats import paired
 from .compare import MDD_NOTE, cells, compare, outcome, pct, power_note, pp, pval, record
 from ..workcells.spec import WorkcellError, WorkcellSpec, load
 from .data import ArmData
@@ -84,15 +86,13 @@ def dropped_notes(arms: list[ArmData], seeds: set[int]) -> list[str]:
     return out
 
 
-def _notes(workcell: str, policy: str, allowance_m: float, arms: list[ArmData], seeds: set[int], extra: str = "",
-           compares: bool = True) -> list[str]:
+def _notes(workcell: str, policy: str, allowance_m: float, arms: list[ArmData], seeds: set[int], extra: str = "") -> list[str]:
+    """Return a comparison table's notes: context, dropped seeds, how to read p (b/c) and MDD, and any power warning."""
     out = [f"workcell: {workcell}", f"policy: {policy}", f"hazard allowance: {mm(allowance_m)} mm", f"matched episodes: {len(seeds)}"]
-    out += dropped_notes(arms, seeds) + ([extra] if extra else [])
-    if compares:
-        out.append(MDD_NOTE)
-        warn = power_note(len(seeds))
-        if warn:
-            out.append(warn)
+    out += dropped_notes(arms, seeds) + ([extra] if extra else []) + [MDD_NOTE]
+    warn = power_note(len(seeds))
+    if warn:
+        out.append(warn)
     if any(a.refined for a in arms):
         out.append("*: margin placed by refinement (frontier --refine), on the same seeds")
     return out
