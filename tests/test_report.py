@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 from twoterm_cli.arms import ArmConfig
 from twoterm_cli.cli import app
 from twoterm_cli.report import build_report, load_arms
-from twoterm_cli.report.figure import MIN_SPAN, _span, frontier_figure, frontier_series, offsets
+from twoterm_cli.report.figure import MIN_SPAN, _span, frontier_figure, frontier_series, off_frontier_arms, offsets
 from twoterm_cli.report.styles import predicate_style
 from twoterm_cli.report.render import to_csv, to_latex, to_markdown
 from twoterm_cli.report.tables import arms_table, fallback_tables
@@ -323,6 +323,10 @@ def _rich_db(tmp_path):
     # Seed 10 of the conjunctive arm ended in a simulation error: dropped from its tables, and said so.
     conj = store.arm_id(ArmConfig(WC, "scripted", "conjunctive", 0.02, None, "retreat"))
     store.record(run, conj, replace(synthetic_record(10, steps=20), status="error", error="MuJoCo went unstable", success=None))
+    contact = store.arm_id(ArmConfig(WC, "scripted", "contact", None, None, "retreat"))
+    for seed in range(10):
+        store.record(run, contact, synthetic_record(seed, steps=20, tightest=0.015 if seed < 2 else 0.04, success=seed < 3,
+                                                    interventions=1))
     refine = store.start_run("refine", [])
     ref = store.arm_id(ArmConfig(WC, "scripted", "conjunctive", 0.015, None, "retreat"))
     for seed in range(10):
@@ -359,6 +363,9 @@ def test_refined_margins_are_marked_in_tables_and_figure(tmp_path):
     assert [r["refined"] for r in t.records if r["margin_mm"] == 15.0] == [True]
     ax = frontier_figure({WC: arms}, 0.020).axes[0]
     assert "15 mm*" in [x.get_text() for x in ax.texts]
+    # The margin-less contact monitor is no frontier series; it has the off-frontier dot chart.
+    assert "Contact monitor" not in frontier_series(arms, 0.020)
+    assert [a.config.predicate for a in off_frontier_arms(arms)] == ["contact"]
     assert any("refined" in x.get_text() for x in ax.get_legend().get_texts())
 
 
@@ -409,8 +416,9 @@ def test_html_report_is_one_self_contained_page(tmp_path):
     assert all(base64.b64decode(s.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n" for s in page.imgs)
     assert "http://" not in text and "https://" not in text and "<script" not in text and "<link" not in text
     assert all(ref.startswith("#") for ref in page.refs)
-    # One figure per kind: frontier, clearances (reach and frontier), fallback, sensing, occupancy.
-    assert len(page.imgs) == 6
+    # One figure per kind: frontier, clearances (reach and frontier), arms off the frontier (the contact monitor),
+    # fallback, sensing, occupancy.
+    assert len(page.imgs) == 7
     # Captions carry the context; the frontier one says a seed was dropped for a simulation error.
     front = next(c for c in page.captions if c.startswith("Safety-utility frontier"))
     for part in ("workcell: frontier_bench", "policy: scripted", "hazard allowance: 20 mm", "matched episodes: 10",
@@ -418,7 +426,7 @@ def test_html_report_is_one_self_contained_page(tmp_path):
         assert part in front
     # Per-table files and PNG/PDF figures are written too.
     names = {p.name for p in out.iterdir()}
-    assert {"frontier.png", "frontier.pdf", "fallback_figure_frontier_bench_scripted.pdf",
+    assert {"frontier.png", "frontier.pdf", "fallback_figure_frontier_bench_scripted.pdf", "arms_figure_frontier_bench_scripted.png",
             "noise_figure_frontier_bench_scripted.png", "occupancy_figure.png", "clearance_reach.png"} <= names
     assert {f"{k}.{s}" for k in keys for s in ("md", "csv", "tex")} <= names
 

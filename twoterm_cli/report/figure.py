@@ -429,3 +429,43 @@ def _arm_text(a: ArmData) -> str:
 def save(fig, stem: Path, pdf: bool = True) -> list[Path]:
     """Write ``fig`` as stem.png (and stem.pdf); close it; return the paths."""
     return _save(fig, stem, pdf)
+
+
+# --- arms off the frontier ---------------------------------------------------------------------------------------------
+
+
+def off_frontier_arms(arms: list[ArmData]) -> list[ArmData]:
+    """Return the exact-geometry filtered arms that neither the frontier nor the fallback figure draws (the contact monitor)."""
+    on = {a.id for a in frontier_arms(arms)}
+    points: dict[tuple, set] = defaultdict(set)
+    for a in arms:
+        c = a.config
+        if c.filtered and c.noise_kind == "none":
+            points[(c.predicate, c.margin_m, c.floor_m)].add(c.fallback)
+    return [a for a in arms if a.n and a.config.filtered and a.config.noise_kind == "none" and a.id not in on
+            and len(points[(a.config.predicate, a.config.margin_m, a.config.floor_m)]) < 2]
+
+
+def arms_dot_figure(title: str, arms: list[ArmData], allowance_m: float):
+    """Return a dot chart of success and hazard per arm (Wilson intervals), the unfiltered arm as the reference."""
+    plt = _plt()
+    base = next((a for a in arms if not a.config.filtered and a.n), None)
+    shown = ([base] if base else []) + [a for a in arms if a.config.filtered]
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 1.2 + 0.35 * len(shown)), sharey=True)
+    for ax, what in zip(axes, ("success", "hazard")):
+        for i, a in enumerate(shown):
+            k = sum(e.success for e in a.episodes.values()) if what == "success" else \
+                sum(e.hazard(allowance_m) for e in a.episodes.values())
+            r = k / a.n
+            st = predicate_style(a.config.predicate)
+            lo, hi = _ci(k, a.n, r)
+            ax.errorbar([r], [i], xerr=[[lo], [hi]], fmt=st.marker, color=st.color, ecolor=st.color, capsize=2,
+                        markersize=12 if st is UNFILTERED else 6, gid=f"{what}:{a.id}")
+        ax.set_xlim(-0.03, 1.03)
+        ax.set_xlabel("Task success rate" if what == "success" else f"Hazard rate (allowance {mm(allowance_m)} mm)")
+        ax.grid(alpha=0.3, axis="x")
+    axes[0].set_yticks(range(len(shown)))
+    axes[0].set_yticklabels([f"{_arm_text(a)} (n = {a.n})" for a in shown], fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig

@@ -8,7 +8,8 @@ from pathlib import Path
 from ..errors import InputError, TwotermError
 from ..filter.registry import FALLBACKS, PREDICATES
 from .data import ArmData
-from .figure import clearance_figure, fallback_figure, frontier_arms, noise_figure, occupancy_figure, save, write_frontier
+from .figure import (arms_dot_figure, clearance_figure, fallback_figure, frontier_arms, frontier_figure, noise_figure,
+                     occupancy_figure, off_frontier_arms, save, write_frontier)
 from .html import Figure, Section, render
 from .render import to_csv, to_latex, to_markdown
 from .tables import TableData, _condition, _group, _safe
@@ -103,13 +104,17 @@ def _figures_for(t: TableData, arms: list[ArmData], allowance_m: float, out_dir:
             if t.key == f"frontier_{suffix}":
                 fa = frontier_arms(g)
                 if any(a.config.filtered for a in fa):
-                    from .figure import frontier_figure
-
                     add(frontier_figure({f"{wc} ({pol})": fa}, allowance_m, error_bars), f"frontier_figure_{suffix}",
                         "Safety-utility frontier: task success against residual hazard, 95% Wilson intervals on both axes; "
                         "points labelled margin (margin/floor for the composite)")
                     add(clearance_figure(f"Tightest simultaneous clearance on {wc}", fa, allowance_m),
                         f"clearance_{suffix}", "Tightest simultaneous clearance per episode, one row per frontier arm")
+                off = off_frontier_arms(g)
+                if off:
+                    add(arms_dot_figure(f"Arms off the frontier on {wc} ({pol})", [a for a in g if not a.config.filtered] + off,
+                                        allowance_m), f"arms_figure_{suffix}",
+                        "Success and hazard of the arms without a margin sweep (such as the contact monitor), "
+                        "95% Wilson intervals, the unfiltered arm as the black star")
             elif t.key == f"fallback_{suffix}":
                 add(fallback_figure(f"Fallback strategies on {wc} ({pol})", [a for a in g if a.config.noise_kind == "none"],
                                     allowance_m), f"fallback_figure_{suffix}",
