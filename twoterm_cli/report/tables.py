@@ -239,7 +239,12 @@ def reach_table(arms: list[ArmData], allowance_m: float) -> TableData:
                      "errors": a.errors})
         rows.append([a.config.workcell, conductor, pair, height, a.config.policy, str(a.n), rate(a.success_rate()),
                      rate(a.hazard_rate(allowance_m)), pct(cf), shown])
-    notes = [f"hazard allowance: {mm(allowance_m)} mm",
+    counts = sorted({a.n for a in unfiltered})
+    notes = [f"workcells: {', '.join(sorted({a.config.workcell for a in unfiltered}))}",
+             f"policy: {', '.join(sorted({a.config.policy for a in unfiltered}))}",
+             f"hazard allowance: {mm(allowance_m)} mm",
+             "episodes: " + ("0" if not counts else f"{counts[0]} per workcell" if len(counts) == 1
+                             else f"{counts[0]} to {counts[-1]} per workcell"),
              "pair: gap between the busbars' facing surfaces (2s); height: busbar tops above the bench",
              "tightest clearance: min over episodes and steps of a pair's larger clearance (negative: penetration)",
              "contact-free hazard: share of hazard episodes with no step within the allowance in contact with a module"]
