@@ -19,16 +19,16 @@ from .common import DbOption, app_db, handles_errors, out, rich_table, say
 @handles_errors
 def report(
     db: DbOption = None,
-    out_dir: Annotated[Optional[Path], typer.Option("--out", help="Write DIR/index.html (one self-contained page), each table as .md, .csv and .tex, and the figures, into DIR.")] = None,
-    allowance: Annotated[Optional[float], typer.Option("--allowance", help="Hazard allowance in mm; re-scored from stored clearances [default: 20, and 10 for the carried-objects table as in the paper].")] = None,
-    workcell: Annotated[Optional[str], typer.Option("--workcell", "-w", help="Only arms on this workcell.")] = None,
-    policy: Annotated[Optional[str], typer.Option("--policy", help="Only arms of this policy.")] = None,
-    run: Annotated[Optional[int], typer.Option("--run", help="Only arms that run N recorded episodes for.")] = None,
-    error_bars: Annotated[bool, typer.Option("--error-bars/--no-error-bars", help="Wilson 95% error bars on the frontier figure.")] = True,
+    out_dir: Annotated[Optional[Path], typer.Option("--out", metavar="DIR", help="Write DIR/index.html (one self-contained page), each table as .md, .csv and .tex, and the figures, into DIR.")] = None,
+    allowance: Annotated[Optional[float], typer.Option("--allowance", metavar="MM", show_default="20; 10 for the carried objects, as in the paper", help="Hazard allowance, mm; re-scored from the stored clearances.")] = None,
+    workcell: Annotated[Optional[str], typer.Option("--workcell", "-w", metavar="NAME", help="Only arms on this workcell.")] = None,
+    policy: Annotated[Optional[str], typer.Option("--policy", metavar="NAME", help="Only arms of this policy.")] = None,
+    run: Annotated[Optional[int], typer.Option("--run", metavar="N", help="Only arms that run N recorded episodes for, and the unfiltered arms they are compared with.")] = None,
+    error_bars: Annotated[bool, typer.Option("--error-bars/--no-error-bars", metavar="", help="Wilson 95% error bars on the frontier figure.")] = True,
     arms_opt: Annotated[Optional[str], typer.Option("--arms", metavar="LIST", help="Figures show only these arms (and the unfiltered ones): arm ids or predicate/fallback names, comma-separated.")] = None,
     exclude: Annotated[Optional[str], typer.Option("--exclude", metavar="LIST", help="Figures leave out these arms: arm ids or predicate/fallback names (none: the unfiltered arm).")] = None,
 ) -> None:
-    """Print the paper's tables from the database; --out DIR also writes Markdown, CSV, LaTeX and figures."""
+    """Print the paper's tables from the database; --out DIR also writes DIR/index.html, Markdown, CSV, LaTeX and figures."""
     db = app_db(db)
     selection = ArmSelection.parse(arms_opt, exclude)
     if allowance is not None and (not math.isfinite(allowance) or allowance < 0):
