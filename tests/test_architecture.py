@@ -8,6 +8,8 @@ from pathlib import Path
 import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "twoterm_cli"
+#: The public facade: a layer above every twoterm_cli layer; it only re-exports.
+FACADE = PKG.parent / "twoterm"
 
 #: The layers, lowest first (docs/architecture.md). A module may import its own
 #: layer and any lower one; the first component of its name picks its layer.
@@ -17,10 +19,10 @@ LAYERS = [
     ("sensing", "geometry"),  # geometry providers
     ("workcells",),  # MJCF builders, the robosuite environment, the lean stepper
     ("policies",),
-    ("records", "episodes", "sharing"),  # the rollout loop
+    ("records", "episodes", "sharing", "envs"),  # the rollout loop; envs: the same loop as a Gymnasium env and wrapper
     ("store",),
     ("build", "executor", "experiments"),
-    ("stats", "report"),
+    ("stats", "report", "video"),  # video: stored episodes re-simulated, checked and rendered
     ("cli", "__main__"),
 ]
 LAYER = {name: i for i, names in enumerate(LAYERS) for name in names}
@@ -105,5 +107,35 @@ def test_no_import_circle():
 def test_filter_core_loads_no_simulator():
     code = ("import sys, twoterm_cli.filter, twoterm_cli.sensing, twoterm_cli.arms;"
             "bad = [m for m in ('mujoco', 'robosuite', 'torch') if m in sys.modules]; print(bad); sys.exit(bool(bad))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def _top_level_imports(path: Path) -> set[str]:
+    """Return the top-level package names a file imports anywhere."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            out.add(node.module.split(".")[0])
+    return out
+
+
+def test_facade_sits_above_every_layer():
+    # twoterm re-exports twoterm_cli's stable names; nothing in twoterm_cli may
+    # depend on it, or the facade would become a layer in the middle.
+    assert (FACADE / "__init__.py").exists()
+    up = sorted(str(p.relative_to(PKG.parent)) for p in PKG.rglob("*.py") if "twoterm" in _top_level_imports(p))
+    assert not up, f"twoterm_cli modules import the twoterm facade: {up}"
+    for p in FACADE.rglob("*.py"):
+        ours = {m for m in _top_level_imports(p) if m.startswith("twoterm")}
+        assert ours <= {"twoterm", "twoterm_cli"}, f"{p.name} imports {ours}"
+
+
+def test_facade_exports_exist_and_load_no_robosuite():
+    code = ("import sys, twoterm; missing = [n for n in twoterm.__all__ if not hasattr(twoterm, n)];"
+            "bad = [m for m in ('robosuite', 'torch', 'gymnasium') if m in sys.modules];"
+            "print(missing, bad); sys.exit(bool(missing or bad))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr

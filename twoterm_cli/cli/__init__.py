@@ -9,6 +9,7 @@ import typer
 from .. import __version__
 from . import db as _db
 from . import experiments as _ex
+from . import render as _render
 from . import report as _report
 from . import sql as _sql
 from . import study as _study
@@ -29,6 +30,7 @@ app.command("report")(_report.report)
 app.add_typer(_workcells.app, name="workcells")
 app.add_typer(_db.app, name="db")
 app.command("sql")(_sql.sql)
+app.command("render")(_render.render)
 
 
 def _version(value: bool) -> None:

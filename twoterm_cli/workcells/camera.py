@@ -1,0 +1,87 @@
+"""Offscreen frames of a workcell's live MuJoCo state, for videos and Gymnasium's ``render()``.
+
+A free camera aimed at the workcell's battery modules, rendered with MuJoCo's
+own offscreen renderer on the simulation's model and data. Rendering only
+reads the state, so a rendered episode is the same episode as an unrendered
+one, on either stepping backend (the lean stepper shares robosuite's MjData).
+
+The GL backend is MuJoCo's, chosen by ``MUJOCO_GL`` before MuJoCo is first
+imported: ``egl`` by default (twoterm sets it when unset), ``osmesa`` for a
+pure-software renderer (Debian: ``libosmesa6``). A renderer that cannot start
+raises :class:`RenderUnavailable` naming both.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import TwotermError
+
+#: MuJoCo's default offscreen buffer; robosuite's models keep it.
+MAX_WIDTH, MAX_HEIGHT = 640, 480
+
+
+class RenderUnavailable(TwotermError):
+    """No offscreen OpenGL context could be made (the message names MUJOCO_GL's choices)."""
+
+
+@dataclass(frozen=True)
+class View:
+    """Where the free camera looks: a point above the modules, from a distance, azimuth and elevation (degrees)."""
+
+    distance_m: float = 0.95
+    azimuth_deg: float = 150.0
+    elevation_deg: float = -28.0
+    lookat_above_m: float = 0.12  # above the bench, at the modules' centroid
+
+
+def gl_backend() -> str:
+    """Return the GL backend MuJoCo uses in this process (what ``MUJOCO_GL`` says, egl when unset)."""
+    return os.environ.get("MUJOCO_GL", "egl").lower() or "egl"
+
+
+class WorkcellCamera:
+    """Render (height, width, 3) uint8 frames of a :class:`~.env.Workcell`'s current state."""
+
+    def __init__(self, workcell, width: int = 320, height: int = 240, view: View = View()):
+        if not (16 <= width <= MAX_WIDTH and 16 <= height <= MAX_HEIGHT):
+            raise ValueError(f"frame size must be 16..{MAX_WIDTH} x 16..{MAX_HEIGHT} pixels, got {width}x{height}")
+        import mujoco
+
+        self.workcell = workcell
+        self.width, self.height = int(width), int(height)
+        model = workcell.sim.model._model
+        try:
+            self._renderer = mujoco.Renderer(model, self.height, self.width)
+        except Exception as exc:  # the GL stack's own error types differ per backend
+            raise RenderUnavailable(
+                f"cannot render offscreen with MUJOCO_GL={gl_backend()} ({str(exc).strip() or type(exc).__name__}); "
+                "set MUJOCO_GL=egl (a GPU or Mesa's EGL) or MUJOCO_GL=osmesa (software; Debian package libosmesa6) "
+                "before starting twoterm") from None
+        self.camera = mujoco.MjvCamera()
+        self.camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+        self.view = view
+        self._aim()
+
+    def _aim(self) -> None:
+        env, v = self.workcell.env, self.view
+        d = self.workcell.sim.data._data
+        centres = np.array([d.xpos[b] for b in env.module_bodies]) if env.module_bodies else np.zeros((1, 3))
+        look = centres.mean(axis=0)
+        look[2] = env.table_offset[2] + v.lookat_above_m
+        self.camera.lookat[:] = look
+        self.camera.distance = v.distance_m
+        self.camera.azimuth = v.azimuth_deg
+        self.camera.elevation = v.elevation_deg
+
+    def frame(self) -> np.ndarray:
+        """Return the current state as an upright (height, width, 3) uint8 image."""
+        self._aim()  # held-out layouts move the modules at reset
+        self._renderer.update_scene(self.workcell.sim.data._data, camera=self.camera)
+        return self._renderer.render().copy()
+
+    def close(self) -> None:
+        self._renderer.close()
