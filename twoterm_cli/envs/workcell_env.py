@@ -9,6 +9,7 @@ meets the same scene, pick jitter, module layout and sensing bias as
 
 from __future__ import annotations
 
+from dataclasses import fields
 from typing import Any
 
 import gymnasium as gym
@@ -23,17 +24,39 @@ from ..workcells.env import SimulationError, Workcell
 from ..workcells.spec import WorkcellSpec, load
 
 #: Observation keys, their shapes, and what each holds (world frame, metres; quaternions xyzw).
+#: Bounds are physical: positions within 5 m of the world origin (the bench is 1 x 1.2 m),
+#: unit quaternions, finger joints within 0.1 m.
 OBSERVATION_KEYS = {
-    "eef_pos": (3, "end-effector position"),
-    "eef_quat": (4, "end-effector orientation"),
-    "gripper_qpos": (2, "finger joint positions"),
-    "payload_pos": (3, "payload centre"),
-    "payload_quat": (4, "payload orientation"),
-    "place_pos": (3, "place target on the bench surface"),
+    "eef_pos": (3, 5.0, "end-effector position"),
+    "eef_quat": (4, 1.0, "end-effector orientation"),
+    "gripper_qpos": (2, 0.1, "finger joint positions"),
+    "payload_pos": (3, 5.0, "payload centre"),
+    "payload_quat": (4, 1.0, "payload orientation"),
+    "place_pos": (3, 5.0, "place target on the bench surface"),
 }
 
 
-def _vector(n: int, bound: float = np.inf) -> spaces.Box:
+class PolicyObservation(dict):
+    """twoterm's :class:`~twoterm_cli.workcells.env.Observation` as a dict that also reads by attribute.
+
+    twoterm's own policies read ``obs.eef_pos``; Gymnasium's checker compares
+    infos as plain data (a dict of arrays compares, a dataclass of arrays does not).
+    """
+
+    __slots__ = ()
+
+    def __getattr__(self, name):
+        try:
+            return self[name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+    @classmethod
+    def of(cls, obs) -> "PolicyObservation":
+        return cls({f.name: getattr(obs, f.name) for f in fields(obs)})
+
+
+def _vector(n: int, bound: float) -> spaces.Box:
     return spaces.Box(-bound, bound, shape=(n,), dtype=np.float64)
 
 
@@ -47,7 +70,7 @@ class WorkcellEnv(gym.Env):
     completes the task, which terminates the episode; the episode is
     truncated at the step cap (the workcell's ``max_steps``, lowered by
     ``max_steps``). ``info`` holds the full :class:`~twoterm_cli.workcells.env.Observation`
-    (``info["observation"]``, what twoterm's own policies read), the true
+    (``info["observation"]``, a :class:`PolicyObservation`: what twoterm's own policies read), the true
     terminal clearances of the new state (``"clearances"``, (M, 2) m), contact
     and the episode seed. ``render_mode="rgb_array"`` renders an offscreen
     view of the modules.
@@ -65,7 +88,7 @@ class WorkcellEnv(gym.Env):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         spec = workcell if isinstance(workcell, WorkcellSpec) else load(workcell)
-        self.spec = spec
+        self.workcell_spec = spec  # (Gymnasium's own ``spec`` is the registration's EnvSpec)
         self.steps = spec.max_steps if max_steps is None else min(int(max_steps), spec.max_steps)
         self.noise = noise
         self.settle_steps = int(settle_steps)
@@ -75,7 +98,7 @@ class WorkcellEnv(gym.Env):
         self.n_modules = len(spec.modules)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self.workcell.action_dim,), dtype=np.float64)
         self.observation_space = spaces.Dict({
-            k: _vector(n, 1.0 if k.endswith("quat") else np.inf) for k, (n, _) in OBSERVATION_KEYS.items()
+            k: _vector(n, bound) for k, (n, bound, _) in OBSERVATION_KEYS.items()
         })
         self.episode_seed: int | None = None
         self.seen_geometry = None  # the geometry a filter queries (true geometry plus the episode's sensing bias)
@@ -85,7 +108,7 @@ class WorkcellEnv(gym.Env):
 
     @property
     def instruction(self) -> str:
-        return self.spec.instruction
+        return self.workcell_spec.instruction
 
     @property
     def geometry(self):
@@ -93,11 +116,12 @@ class WorkcellEnv(gym.Env):
         return self.seen_geometry
 
     def _observe(self, obs) -> dict[str, np.ndarray]:
-        return {k: np.asarray(getattr(obs, k), dtype=np.float64).copy() for k in OBSERVATION_KEYS}
+        # Clipped to the space (a quaternion component can round past 1); info["observation"] keeps the raw values.
+        return {k: np.clip(np.asarray(getattr(obs, k), dtype=np.float64), -b, b) for k, (_, b, _) in OBSERVATION_KEYS.items()}
 
     def _info(self, obs) -> dict[str, Any]:
         geo = self.workcell.geometry
-        return {"observation": obs, "clearances": geo.true_terminal_clearances(), "contact": geo.in_contact(),
+        return {"observation": PolicyObservation.of(obs), "clearances": geo.true_terminal_clearances(), "contact": geo.in_contact(),
                 "seed": self.episode_seed, "t": self.workcell.t}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -137,7 +161,7 @@ class WorkcellEnv(gym.Env):
             obs = self.workcell.step(a)
         except SimulationError as exc:
             # The CLI stores such an episode with status 'error'; here it ends.
-            info = {"observation": self._obs, "clearances": np.full((self.n_modules, 2), np.nan), "contact": False,
+            info = {"observation": PolicyObservation.of(self._obs), "clearances": np.full((self.n_modules, 2), np.nan), "contact": False,
                     "seed": self.episode_seed, "t": self.workcell.t, "simulation_error": str(exc)}
             return self._observe(self._obs), 0.0, True, False, info
         self._t += 1
