@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -33,7 +32,6 @@ def render(
     compared with the stored steps first; a mismatch is refused. MuJoCo renders
     with MUJOCO_GL (egl unless set; osmesa for software rendering).
     """
-    os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo is imported (below)
     db = app_db(db)
     if not math.isfinite(allowance) or allowance < 0:
         raise InputError(f"--allowance must be a finite number >= 0 mm, got {allowance:g}")

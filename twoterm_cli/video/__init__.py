@@ -56,14 +56,19 @@ def render_video(store: Store, arm: str, seed: int, out: Path, side_by_side_arm:
     # Every episode is found (and refused if absent) before the first one is simulated.
     stored = [load_episode(store, r, seed) for r in refs]
     columns, records, arms, render_s = [], [], [], 0.0
-    for st in stored:
-        rd = simulate(st.arm, seed, width, height)
-        check_match(st, rd.record)
-        render_s += rd.sim_s
-        title = f"arm {st.arm_id}: {st.arm.label()}  seed {seed}"
-        columns.append(annotated_frames(rd.frames, rd.record, title, allowance_m))
-        records.append(rd.record)
-        arms.append((st.arm_id, st.arm.label()))
+    workcells: dict = {}
+    try:
+        for st in stored:
+            rd = simulate(st.arm, seed, width, height, workcells)
+            check_match(st, rd.record)
+            render_s += rd.sim_s
+            title = f"arm {st.arm_id}: {st.arm.label()}  seed {seed}"
+            columns.append(annotated_frames(rd.frames, rd.record, title, allowance_m))
+            records.append(rd.record)
+            arms.append((st.arm_id, st.arm.label()))
+    finally:
+        for wc in workcells.values():
+            wc.close()
     frames = side_by_side(columns) if len(columns) > 1 else columns[0]
     out.parent.mkdir(parents=True, exist_ok=True)
     write_mp4(frames, out)

@@ -130,28 +130,41 @@ class _FramedWorkcell:
         return obs
 
 
-def simulate(arm: ArmConfig, seed: int, width: int = 320, height: int = 240) -> Rendered:
-    """Return arm ``arm``'s episode at ``seed`` simulated again from its identity, with one frame per step."""
+def simulate(arm: ArmConfig, seed: int, width: int = 320, height: int = 240, workcells: dict | None = None) -> Rendered:
+    """Return arm ``arm``'s episode at ``seed`` simulated again from its identity, with one frame per step.
+
+    ``workcells`` caches built workcells between calls (arms of one workcell
+    and backend share one, as in the executor); they are the caller's to close.
+    """
     from ..episodes import run_episode
     from ..policies.registry import make_policy
     from ..workcells.camera import WorkcellCamera
     from ..workcells.env import Workcell
     from ..workcells.spec import WorkcellSpec, load
 
-    spec = WorkcellSpec.from_data(arm.workcell_spec) if arm.workcell_spec else load(arm.workcell)
     policy_opts = {k: v for k, v in arm.extra.items() if k != "occupancy"}
     policy = make_policy(arm.policy, **policy_opts)
-    wc = Workcell(spec, camera=bool(policy.needs_image), backend=arm.backend)
+    key = (arm.workcell_digest or arm.workcell, bool(policy.needs_image), arm.backend)
+    own = workcells is None
+    cache = {} if own else workcells
+    if key not in cache:
+        spec = WorkcellSpec.from_data(arm.workcell_spec) if arm.workcell_spec else load(arm.workcell)
+        cache[key] = Workcell(spec, camera=bool(policy.needs_image), backend=arm.backend)
+    wc = cache[key]
     try:
         cam = WorkcellCamera(wc, width, height)
-        framed = _FramedWorkcell(wc, cam)
-        t0 = time.perf_counter()
-        res = run_episode(framed, policy, seed, make_filter(arm), make_noise(arm), instruction=policy_opts.get("instruction"),
-                          max_steps=arm.max_steps, occupancy=make_occupancy(arm))
-        sim_s = time.perf_counter() - t0
-        cam.close()
+        try:
+            framed = _FramedWorkcell(wc, cam)
+            t0 = time.perf_counter()
+            res = run_episode(framed, policy, seed, make_filter(arm), make_noise(arm),
+                              instruction=policy_opts.get("instruction"), max_steps=arm.max_steps,
+                              occupancy=make_occupancy(arm))
+            sim_s = time.perf_counter() - t0
+        finally:
+            cam.close()
     finally:
-        wc.close()
+        if own:
+            wc.close()
     rec = res.record
     if rec.status != "ok":
         raise RenderMismatch(f"the re-simulation of seed {seed} failed ({rec.error}) but the stored episode did not")

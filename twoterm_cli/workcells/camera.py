@@ -32,15 +32,18 @@ class RenderUnavailable(TwotermError):
 class View:
     """Where the free camera looks: a point above the modules, from a distance, azimuth and elevation (degrees)."""
 
-    distance_m: float = 0.95
+    distance_m: float = 0.85
     azimuth_deg: float = 150.0
-    elevation_deg: float = -28.0
-    lookat_above_m: float = 0.12  # above the bench, at the modules' centroid
+    elevation_deg: float = -22.0
+    lookat_above_m: float = 0.17  # above the bench, at the modules' centroid
 
 
 def gl_backend() -> str:
-    """Return the GL backend MuJoCo uses in this process (what ``MUJOCO_GL`` says, egl when unset)."""
-    return os.environ.get("MUJOCO_GL", "egl").lower() or "egl"
+    """Return the GL backend MuJoCo loaded in this process (egl, osmesa, glfw), or what ``MUJOCO_GL`` says."""
+    import mujoco
+
+    module = getattr(getattr(mujoco, "GLContext", None), "__module__", "") or ""
+    return module.rsplit(".", 1)[-1] if module.startswith("mujoco.") else os.environ.get("MUJOCO_GL", "egl")
 
 
 class WorkcellCamera:
@@ -61,6 +64,8 @@ class WorkcellCamera:
                 f"cannot render offscreen with MUJOCO_GL={gl_backend()} ({str(exc).strip() or type(exc).__name__}); "
                 "set MUJOCO_GL=egl (a GPU or Mesa's EGL) or MUJOCO_GL=osmesa (software; Debian package libosmesa6) "
                 "before starting twoterm") from None
+        # The bench's mirror reflection costs a second pass and shows nothing of the hazard.
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
         self.camera = mujoco.MjvCamera()
         self.camera.type = mujoco.mjtCamera.mjCAMERA_FREE
         self.view = view
