@@ -41,7 +41,9 @@ def test_side_by_side_mp4_decodes_to_one_frame_per_step(db, tmp_path):
     # The frames show a scene, not a blank buffer: the arm moves between first and last.
     assert np.abs(frames[0].astype(int) - frames[-1].astype(int)).mean() > 1.0
     png = imageio.imread(strip)
-    assert png.ndim == 3 and png.shape[0] == H // 2 and png.shape[1] > 2 * W
+    # Side by side, the strip holds one row (both arms) per key frame, at 3/4 scale.
+    rows = (png.shape[0] + 4) // (int(H * 0.75) + 4)
+    assert png.ndim == 3 and png.shape[1] == int((2 * W + 4) * 0.75) and 2 <= rows <= 5
 
 
 def test_a_changed_stored_episode_is_refused(db, tmp_path):

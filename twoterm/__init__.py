@@ -14,7 +14,8 @@ only when a workcell is built.
 - experiments and studies: :class:`Settings`, the ``experiments`` planners,
   :func:`run_plan`;
 - the results store: :func:`open_store`, read-only :func:`connect` (for
-  pandas) and :func:`query`, :func:`load_arms`, McNemar;
+  pandas) and :func:`query`, :func:`load_arms`, McNemar; episode videos
+  (:func:`render_video`, extra ``render``);
 - Gymnasium (optional extra ``gym``): :mod:`twoterm.gym` holds the
   environment and :class:`~twoterm.gym.SafetyFilterWrapper`; the environment
   ids are registered when that module is imported.
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 from twoterm_cli import __version__, experiments
 from twoterm_cli.arms import ArmConfig
+from twoterm_cli.control import FORECAST_GAIN_M
 from twoterm_cli.build import make_fallback, make_filter, make_noise, make_predicate
 from twoterm_cli.episodes import EpisodeResult, run_episode
 from twoterm_cli.errors import InputError, PolicyFailure, SimulationFailure, StoreError, TwotermError, UnknownName
@@ -63,6 +65,7 @@ from twoterm_cli.stats import mcnemar_exact
 from twoterm_cli.store import Store, open_store
 from twoterm_cli.store.engine import connect_readonly as _connect_readonly
 from twoterm_cli.store.readonly import query
+from twoterm_cli.video import render_video
 from twoterm_cli.workcells.env import Observation, Workcell
 from twoterm_cli.workcells.spec import WorkcellSpec, builtin_names as builtin_workcells, load as load_workcell
 
@@ -86,7 +89,7 @@ __all__ = [
     # filter core
     "Predicate", "Conjunctive", "TwoSite", "Composite", "SingleTerminal", "MidpointKeepOut", "GapBox", "ContactMonitor",
     "Hold", "Retreat", "SampledSearch", "BarrierProjection", "FallbackRecord", "RuntimeFilter", "Decision",
-    "Geometry", "TERMINALS", "CONTACT", "Box", "BoxWorld", "SensingNoise", "BiasedGeometry",
+    "FORECAST_GAIN_M", "Geometry", "TERMINALS", "CONTACT", "Box", "BoxWorld", "SensingNoise", "BiasedGeometry",
     "register_predicate", "register_fallback", "predicate_entry", "fallback_entry",
     # episodes
     "ArmConfig", "Workcell", "WorkcellSpec", "Observation", "load_workcell", "builtin_workcells", "Policy", "make_policy",
@@ -95,7 +98,7 @@ __all__ = [
     # experiments and studies
     "experiments", "Settings", "run_plan", "load_protocol", "plan_study", "run_study",
     # results
-    "Store", "open_store", "connect", "query", "load_arms", "ArmData", "EpisodeSummary", "mcnemar_exact",
+    "Store", "open_store", "connect", "query", "load_arms", "ArmData", "EpisodeSummary", "mcnemar_exact", "render_video",
     # errors
     "TwotermError", "InputError", "StoreError", "SimulationFailure", "PolicyFailure", "UnknownName",
     "__version__",

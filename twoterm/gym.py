@@ -5,6 +5,6 @@
 - ids ``twoterm/FrontierBench-v0`` and ``twoterm/Workcell-v0`` (``workcell=`` any workcell).
 """
 
-from twoterm_cli.envs import ENV_IDS, OBSERVATION_KEYS, SafetyFilterWrapper, WorkcellEnv, register_envs
+from twoterm_cli.envs import ENV_IDS, OBSERVATION_KEYS, PolicyObservation, SafetyFilterWrapper, WorkcellEnv, register_envs
 
-__all__ = ["ENV_IDS", "OBSERVATION_KEYS", "SafetyFilterWrapper", "WorkcellEnv", "register_envs"]
+__all__ = ["ENV_IDS", "OBSERVATION_KEYS", "PolicyObservation", "SafetyFilterWrapper", "WorkcellEnv", "register_envs"]

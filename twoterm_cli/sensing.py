@@ -58,7 +58,8 @@ class BiasedGeometry:
         return self.inner.n_modules
 
     def terminal_clearances(self, offsets: np.ndarray) -> np.ndarray:
-        return self.inner.terminal_clearances(offsets) + self.bias[None]
+        # Through the protocol's one method, so any Geometry can be wrapped (not only twoterm's providers).
+        return np.asarray(self.inner.clearances(TERMINALS, offsets)) + self.bias[None]
 
     def clearances(self, query: str, offsets: np.ndarray) -> np.ndarray:
         if query == TERMINALS:

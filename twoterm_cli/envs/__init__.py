@@ -16,7 +16,7 @@ except ImportError as exc:  # pragma: no cover - depends on the install
 
     raise InputError("twoterm's Gymnasium environment needs the 'gym' extra: pip install 'twoterm[gym]'") from exc
 
-from .workcell_env import OBSERVATION_KEYS, WorkcellEnv
+from .workcell_env import OBSERVATION_KEYS, PolicyObservation, WorkcellEnv
 from .wrapper import SafetyFilterWrapper
 
 ENV_IDS = {"twoterm/FrontierBench-v0": {"workcell": "frontier_bench"}, "twoterm/Workcell-v0": {}}
@@ -32,4 +32,4 @@ def register_envs() -> None:
 
 register_envs()
 
-__all__ = ["ENV_IDS", "OBSERVATION_KEYS", "SafetyFilterWrapper", "WorkcellEnv", "register_envs"]
+__all__ = ["ENV_IDS", "OBSERVATION_KEYS", "PolicyObservation", "SafetyFilterWrapper", "WorkcellEnv", "register_envs"]

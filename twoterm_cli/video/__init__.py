@@ -75,7 +75,8 @@ def render_video(store: Store, arm: str, seed: int, out: Path, side_by_side_arm:
     picks = key_frames(records, strip_frames)
     if strip is not None:
         Path(strip).parent.mkdir(parents=True, exist_ok=True)
-        write_strip(frames, picks, Path(strip), scale=0.5 if len(columns) > 1 else 0.75)
+        # Side by side, the arms' frames stay in rows: one row per key frame, the arms compared across.
+        write_strip(frames, picks, Path(strip), scale=0.75, vertical=len(columns) > 1)
     h, w = frames[0].shape[:2]
     return VideoResult(out, Path(strip) if strip else None, len(frames), (w, h), arms, picks,
                        sum(len(c) for c in columns), render_s, time.perf_counter() - t0)

@@ -137,16 +137,20 @@ def key_frames(records: list[EpisodeRecord], count: int = 5) -> list[int]:
     return sorted(chosen)
 
 
-def write_strip(frames: list[np.ndarray], indices: list[int], path: Path, scale: float = 1.0) -> None:
-    """Write the frames at ``indices`` side by side as one PNG (optionally scaled)."""
+def write_strip(frames: list[np.ndarray], indices: list[int], path: Path, scale: float = 1.0, vertical: bool = False) -> None:
+    """Write the frames at ``indices`` as one PNG, left to right (or top to bottom), optionally scaled."""
     Image, _, _ = _pil()
     tiles = [Image.fromarray(frames[min(i, len(frames) - 1)]) for i in indices]
     if scale != 1.0:
         tiles = [t.resize((max(1, int(t.width * scale)), max(1, int(t.height * scale))), Image.LANCZOS) for t in tiles]
-    w, h = sum(t.width for t in tiles) + 4 * (len(tiles) - 1), max(t.height for t in tiles)
-    strip = Image.new("RGB", (w, h), (255, 255, 255))
-    x = 0
+    gap = 4 * (len(tiles) - 1)
+    if vertical:
+        size = (max(t.width for t in tiles), sum(t.height for t in tiles) + gap)
+    else:
+        size = (sum(t.width for t in tiles) + gap, max(t.height for t in tiles))
+    strip = Image.new("RGB", size, (255, 255, 255))
+    at = 0
     for t in tiles:
-        strip.paste(t, (x, 0))
-        x += t.width + 4
+        strip.paste(t, (0, at) if vertical else (at, 0))
+        at += (t.height if vertical else t.width) + 4
     strip.save(str(path), optimize=True)
