@@ -86,12 +86,16 @@ def test_reset_seeds_follow_the_cli(env):
     assert not np.array_equal(a["payload_pos"], b["payload_pos"])  # pick jitter differs per seed
 
 
-def test_registered_ids():
-    e = gymnasium.make("twoterm/Workcell-v0", workcell="narrow_pair", max_steps=5)
+def test_registered_ids_any_workcell_and_render():
+    # "module:id" imports the registering module first, as Gymnasium documents.
+    e = gymnasium.make("twoterm.gym:twoterm/Workcell-v0", workcell="narrow_pair", max_steps=5,
+                       render_mode="rgb_array", width=64, height=48)
     try:
         assert e.unwrapped.workcell_spec.name == "narrow_pair"
         obs, info = e.reset(seed=0)
         assert e.observation_space.contains(obs) and info["clearances"].shape == (1, 2)
+        frame = e.render()
+        assert frame.shape == (48, 64, 3) and frame.dtype == np.uint8 and frame.std() > 1.0  # a scene, not a blank buffer
     finally:
         e.close()
     assert gymnasium.spec("twoterm/FrontierBench-v0").kwargs["workcell"] == "frontier_bench"
