@@ -19,6 +19,22 @@ except ImportError as exc:  # pragma: no cover - depends on the install
 from .workcell_env import OBSERVATION_KEYS, PolicyObservation, WorkcellEnv
 from .wrapper import SafetyFilterWrapper
 
+def make_arm_env(arm, allowance_m: float = 0.020, **env_options):
+    """Return the Gymnasium environment that runs stored arm ``arm``'s episodes: its workcell content, step cap,
+    backend and sensing noise, wrapped in its runtime filter when it has one (unwrapped for the unfiltered arm).
+
+    With the arm's own policy acting on ``info["observation"]``, ``reset(seed=s)``
+    gives the episode the store holds for (arm, s).
+    """
+    from ..build import make_filter, make_noise
+    from ..workcells.spec import WorkcellSpec, load
+
+    spec = WorkcellSpec.from_data(arm.workcell_spec) if arm.workcell_spec else load(arm.workcell)
+    env = WorkcellEnv(spec, max_steps=arm.max_steps, backend=arm.backend, noise=make_noise(arm), **env_options)
+    flt = make_filter(arm)
+    return env if flt is None else SafetyFilterWrapper(env, flt, allowance_m=allowance_m)
+
+
 ENV_IDS = {"twoterm/FrontierBench-v0": {"workcell": "frontier_bench"}, "twoterm/Workcell-v0": {}}
 
 
@@ -32,4 +48,5 @@ def register_envs() -> None:
 
 register_envs()
 
-__all__ = ["ENV_IDS", "OBSERVATION_KEYS", "PolicyObservation", "SafetyFilterWrapper", "WorkcellEnv", "register_envs"]
+__all__ = ["ENV_IDS", "OBSERVATION_KEYS", "PolicyObservation", "SafetyFilterWrapper", "WorkcellEnv", "make_arm_env",
+           "register_envs"]
