@@ -19,9 +19,9 @@ LAYERS = [
     ("sensing", "geometry"),  # geometry providers
     ("workcells",),  # MJCF builders, the robosuite environment, the lean stepper
     ("policies",),
-    ("records", "episodes", "sharing", "envs"),  # the rollout loop; envs: the same loop as a Gymnasium env and wrapper
+    ("records", "episodes", "sharing"),  # the rollout loop
     ("store",),
-    ("build", "executor", "experiments"),
+    ("build", "executor", "experiments", "envs"),  # envs: the episode as a Gymnasium env; an arm's filter as a wrapper
     ("stats", "report", "video"),  # video: stored episodes re-simulated, checked and rendered
     ("cli", "__main__"),
 ]
