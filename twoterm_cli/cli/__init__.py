@@ -10,6 +10,7 @@ from .. import __version__
 from . import db as _db
 from . import experiments as _ex
 from . import power as _power
+from . import render as _render
 from . import report as _report
 from . import sql as _sql
 from . import study as _study
@@ -31,6 +32,7 @@ app.command("power")(_power.power)
 app.add_typer(_workcells.app, name="workcells")
 app.add_typer(_db.app, name="db")
 app.command("sql")(_sql.sql)
+app.command("render")(_render.render)
 
 
 def _version(value: bool) -> None:
