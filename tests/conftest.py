@@ -16,3 +16,32 @@ def pair_world(payload_center, w=0.02, s=0.025, n_modules=1, spacing=0.2):
 @pytest.fixture
 def rng():
     return np.random.default_rng(1234)
+
+
+# -- PostgreSQL (tests/_postgres.py) ------------------------------------------------
+
+@pytest.fixture(scope="session")
+def postgres_server():
+    """A throwaway PostgreSQL cluster for the whole session; skips only where no server binaries can be had."""
+    from _postgres import NoPostgres, PostgresServer
+
+    try:
+        server = PostgresServer()
+    except NoPostgres as exc:
+        pytest.skip(f"no PostgreSQL server binaries here and none could be installed: {exc}")
+    yield server
+    server.stop()
+
+
+@pytest.fixture
+def pg_url(postgres_server):
+    """The URL of a new, empty PostgreSQL database."""
+    return postgres_server.new_database()
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def db_url(request, tmp_path):
+    """A new, empty results database on each backend: a SQLite file path or a PostgreSQL URL."""
+    if request.param == "sqlite":
+        return str(tmp_path / "t.db")
+    return request.getfixturevalue("postgres_server").new_database()

@@ -99,6 +99,8 @@ class ExperimentOptions:
     instruction: str | None
     trust_remote_code: bool
     center_crop: bool
+    executor: str = "local"
+    ray_address: str | None = None
 
     def settings(self, default_workcells: tuple[str, ...] = ("frontier_bench",)) -> ex.Settings:
         """Return the library's settings for these options."""
@@ -108,7 +110,8 @@ class ExperimentOptions:
         return ex.Settings(workcells=tuple(self.workcell or default_workcells), policy=self.policy, episodes=self.episodes,
                            seed_start=self.seed_start, workers=default_workers() if self.workers is None else self.workers,
                            allowance_m=self.allowance / 1000.0, horizon=self.horizon, max_steps=self.max_steps,
-                           policy_options=opts, backend=self.backend, share=not self.no_share)
+                           policy_options=opts, backend=self.backend, share=not self.no_share,
+                           executor=self.executor, ray_address=self.ray_address)
 
 
 #: (name, annotation, default) of the shared options, in the order --help lists them.
@@ -119,7 +122,10 @@ _SHARED = [
                                              help="scripted, scripted_arc or openvla:PATH.")], None),
     ("episodes", Annotated[int, _opt("--episodes", "-n", metavar="N", help="Matched episodes per arm (paper: 6 runs x 32 = 192).")], 192),
     ("seed_start", Annotated[int, _opt("--seed-start", metavar="SEED", help="First seed; every arm runs seeds SEED to SEED+N-1.")], 0),
-    ("workers", Annotated[Optional[int], _opt("--workers", "-j", metavar="N", show_default="all cores", help="Worker processes.")], None),
+    ("workers", Annotated[Optional[int], _opt("--workers", "-j", metavar="N", show_default="all cores", help="Worker processes (Ray actors with --executor ray).")], None),
+    ("executor", Annotated[str, _opt("--executor", metavar="NAME", help="Where episodes run: local (worker processes) or ray (Ray actors; pip install 'twoterm[ray]').")], "local"),
+    ("ray_address", Annotated[Optional[str], _opt("--ray-address", metavar="ADDR", show_default="a local Ray with --workers CPUs",
+                                                  help="--executor ray: auto or HOST:PORT joins a running cluster (docs/distributed.md).")], None),
     ("db", DbOption, None),
     ("allowance", Annotated[float, _opt("--allowance", metavar="MM", help="Hazard allowance for the printed table, mm.")], 20.0),
     ("horizon", Annotated[int, _opt("--horizon", metavar="H", help="Forecast horizon, control steps.")], 3),

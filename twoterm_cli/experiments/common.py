@@ -24,6 +24,9 @@ MAX_HORIZON = 50  # forecast steps; the paper uses 3
 MAX_STEPS = 100_000  # control steps per episode: 83 simulated minutes at 20 Hz
 WORKERS_PER_CORE = 4
 MAX_SEED = 2**63 - 1  # seeds are stored as signed 64-bit integers
+MAX_CLUSTER_WORKERS = 10_000  # Ray actors on a cluster
+#: Where episodes run (docs/distributed.md): worker processes on this machine, or Ray actors.
+EXECUTORS = ("local", "ray")
 
 
 class ExperimentError(InputError):
@@ -49,6 +52,8 @@ class Settings:
     policy_options: tuple = ()  # (key, value) pairs handed to the policy factory
     backend: str = "auto"  # the stepping path: auto, lean or robosuite
     share: bool = True  # simulate each seed's unfiltered prefix once and branch the filtered arms (same results)
+    executor: str = "local"  # where episodes run: local worker processes or Ray actors (same results)
+    ray_address: str | None = None  # None: a private local Ray with `workers` CPUs; "auto" or host:port: a running cluster
 
     def validate(self) -> None:
         """Raise ExperimentError (or WorkcellError) for any bad value, before anything is opened."""
@@ -57,8 +62,22 @@ class Settings:
 
         if not whole(self.episodes) or not 0 < self.episodes <= MAX_EPISODES:
             raise ExperimentError(f"--episodes must be an integer from 1 to {MAX_EPISODES}, got {self.episodes!r}")
+        if self.executor not in EXECUTORS:
+            raise ExperimentError(f"--executor must be one of {', '.join(EXECUTORS)}, got {self.executor!r}")
+        if self.ray_address is not None and self.executor != "ray":
+            raise ExperimentError("--ray-address is for --executor ray")
+        if self.ray_address is not None and not self.ray_address.strip():
+            raise ExperimentError("--ray-address is empty: give auto or HOST:PORT of a running cluster's head")
+        if self.executor == "ray":
+            from ..ray_executor import import_ray
+
+            import_ray()  # without the extra: exit 2 naming the pip command, before anything is opened
         cores = default_workers()
-        if not whole(self.workers) or not 0 < self.workers <= WORKERS_PER_CORE * cores:
+        if self.executor == "ray" and self.ray_address is not None:
+            # Actors across a cluster: this machine's cores do not bound them.
+            if not whole(self.workers) or not 0 < self.workers <= MAX_CLUSTER_WORKERS:
+                raise ExperimentError(f"--workers must be an integer from 1 to {MAX_CLUSTER_WORKERS} (Ray actors), got {self.workers!r}")
+        elif not whole(self.workers) or not 0 < self.workers <= WORKERS_PER_CORE * cores:
             raise ExperimentError(f"--workers must be an integer from 1 to {WORKERS_PER_CORE * cores}"
                                   f" ({WORKERS_PER_CORE} x the {cores} cores this process may use), got {self.workers!r}")
         if not whole(self.seed_start) or self.seed_start < 0:
@@ -166,6 +185,15 @@ def plan_tasks(arms: list[ArmConfig], done: dict[str, set[int]], settings: Setti
     return tasks
 
 
+def make_executor(settings: Settings):
+    """Return the executor the settings ask for (both offer ``run(tasks)`` yielding records as they finish)."""
+    if settings.executor == "ray":
+        from ..ray_executor import RayExecutor
+
+        return RayExecutor(settings.workers, settings.ray_address)
+    return LocalExecutor(settings.workers)
+
+
 def run_arms(store: Store, command: str, argv: list[str], arms: list[ArmConfig], settings: Settings,
              progress: Progress | None = None, seeds: dict[str, range] | None = None) -> RunResult:
     """Run every (arm, seed) not yet stored ok and record each as it finishes; return the run.
@@ -185,7 +213,7 @@ def run_arms(store: Store, command: str, argv: list[str], arms: list[ArmConfig],
     added = errors = skipped = 0
     status = "failed"
     try:
-        for _task, arm, res in LocalExecutor(settings.workers).run(tasks):
+        for _task, arm, res in make_executor(settings).run(tasks):
             if store.record(run_id, arm_of[arm.config_hash], res.record):
                 added += 1
                 errors += res.record.status != "ok"
@@ -196,7 +224,7 @@ def run_arms(store: Store, command: str, argv: list[str], arms: list[ArmConfig],
         status = "finished"
     except WorkerDied:
         status = "interrupted"
-        raise Interrupted(f"a worker process died; {added} finished episodes are saved; run the same command again to resume") from None
+        raise Interrupted(f"a worker died; {added} finished episodes are saved; run the same command again to resume") from None
     except KeyboardInterrupt:
         # Ctrl-C, or SIGTERM where the caller turns it into KeyboardInterrupt (the CLI does).
         status = "interrupted"

@@ -64,6 +64,9 @@ def database_url(db: str | os.PathLike | None = None) -> str:
             make_url(value)
         except sa_exc.ArgumentError:
             raise StoreError(f"--db {value!r} is not a database URL (expected e.g. sqlite:///path.db or postgresql+psycopg://host/db)") from None
+        if make_url(value).drivername == "postgresql":
+            # SQLAlchemy's default PostgreSQL driver is psycopg2; twoterm's extra installs psycopg 3.
+            value = "postgresql+psycopg" + value[len("postgresql"):]
         return value
     return f"sqlite:///{Path(value).expanduser()}"
 
@@ -246,17 +249,30 @@ def current_revision(engine: Engine) -> str | None:
         return MigrationContext.configure(conn).get_current_revision()
 
 
+#: The PostgreSQL advisory lock that creating or migrating a twoterm database
+#: holds (any 64-bit number no other application on the server uses: "twotermS").
+SCHEMA_LOCK = 0x7477_6F74_6572_6D53
+
+
 @contextmanager
-def write_transaction(engine: Engine, what: str = "database") -> Iterator[Connection]:
+def write_transaction(engine: Engine, what: str = "database", schema: bool = False) -> Iterator[Connection]:
     """Yield a connection in a transaction that holds the write lock from its first statement.
 
     On SQLite the transaction begins IMMEDIATE: reads inside it see the latest
     committed state and no other writer can commit between them and the
     writes (a deferred transaction would read first and then fail or clash).
+    On PostgreSQL rows lock themselves (the unique keys make a second insert
+    of the same row wait for the first and then skip it); with ``schema``
+    the transaction first takes :data:`SCHEMA_LOCK`, so processes creating or
+    migrating one database take turns and each later one finds the work done.
+    The lock is a transaction-level one: it goes with the commit or rollback,
+    also when the process dies.
     """
     with wrap_db_errors(what), engine.begin() as conn:
         if engine.dialect.name == "sqlite":
             conn.exec_driver_sql("BEGIN IMMEDIATE")
+        elif schema and engine.dialect.name == "postgresql":
+            conn.exec_driver_sql(f"SELECT pg_advisory_xact_lock({SCHEMA_LOCK})")
         yield conn
 
 
@@ -272,14 +288,14 @@ def upgrade(engine: Engine, revision: str = "head") -> None:
     The whole migration holds the write lock, so two processes upgrading (or
     creating) the same database take turns and the second finds it done.
     """
-    with write_transaction(engine) as conn:
+    with write_transaction(engine, schema=True) as conn:
         _upgrade_on(conn, revision)
 
 
 def _create_at_head(engine: Engine, url: str) -> None:
     # Another process may be creating the same new file right now: take the
     # lock, then look again, and migrate only what is still empty.
-    with write_transaction(engine) as conn:
+    with write_transaction(engine, schema=True) as conn:
         tables = set(inspect(conn).get_table_names())
         rev = MigrationContext.configure(conn).get_current_revision() if "alembic_version" in tables else None
         if rev is None and not tables:
@@ -302,7 +318,7 @@ def _sqlite_pragmas(dbapi_conn, _record) -> None:
     cur.close()
 
 
-_DRIVER_HINT = {"postgresql": "pip install psycopg and use postgresql+psycopg://", "mysql": "pip install pymysql and use mysql+pymysql://"}
+_DRIVER_HINT = {"postgresql": "pip install 'twoterm[postgres]' (psycopg 3) and use postgresql+psycopg://", "mysql": "pip install pymysql and use mysql+pymysql://"}
 
 
 def _make_engine(url: str, **kw) -> Engine:

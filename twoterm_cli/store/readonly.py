@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import re
 import sqlite3
+import threading
 import time
 from contextlib import contextmanager
 from typing import Callable, Iterator
@@ -135,11 +137,17 @@ def stream(db: str | None, sql: str, timeout_s: float | None = DEFAULT_TIMEOUT_S
     changes nothing. The query stops with QueryTimeout after ``timeout_s``
     seconds (None or 0: no limit) and with QueryCancelled as soon as
     ``cancelled()`` returns true; both are checked while SQLite works, not
-    only between rows. Other databases run the statement in a transaction
-    that is always rolled back (no time limit there).
+    only between rows. PostgreSQL runs the statement as a server-side
+    cursor in a ``READ ONLY`` transaction with a ``statement_timeout``, always
+    rolled back (see :func:`_stream_postgres`). Other databases run it in a
+    transaction that is always rolled back (no time limit there).
     """
     url = database_url(db)
     path = sqlite_path(url)
+    if path is None and url.startswith("postgresql"):
+        with _stream_postgres(url, sql, timeout_s, cancelled) as rows:
+            yield rows
+        return
     if path is None:
         with _stream_other(url, sql) as rows:
             yield rows
@@ -221,3 +229,126 @@ def query(db: str | None, sql: str, timeout_s: float | None = DEFAULT_TIMEOUT_S)
     """Return (column names, all rows) of one read-only statement on ``db`` (see :func:`stream`)."""
     with stream(db, sql, timeout_s) as rows:
         return rows.columns, list(rows)
+
+
+# -- PostgreSQL ---------------------------------------------------------------------
+
+#: Words a read-only statement may start with on PostgreSQL (after comments and parentheses).
+_PG_READ_STARTS = frozenset({"SELECT", "WITH", "VALUES", "TABLE"})
+#: Functions refused on PostgreSQL although a read-only transaction allows them:
+#: they change settings (set_config could lift the time limit), signal other
+#: sessions, take locks that outlive the query, or reach the server's files.
+PG_UNSAFE_FUNCTIONS = frozenset({
+    "set_config", "pg_terminate_backend", "pg_cancel_backend", "pg_reload_conf", "pg_rotate_logfile", "pg_log_backend_memory_contexts",
+    "pg_read_file", "pg_read_binary_file", "pg_ls_dir", "pg_stat_file", "pg_notify",
+    "lo_import", "lo_export", "lo_create", "lo_creat", "lo_unlink", "lo_put", "lo_from_bytea", "lo_open", "lo_truncate",
+    "pg_advisory_lock", "pg_advisory_lock_shared", "pg_try_advisory_lock", "pg_try_advisory_lock_shared",
+    "dblink", "dblink_exec", "dblink_connect", "dblink_send_query",
+})
+_PG_CALL = re.compile(r"\b([A-Za-z_][A-Za-z0-9_]*)\s*\(")
+_PG_COMMENTS = re.compile(r"--[^\n]*|/\*.*?\*/", re.S)
+_PG_STRINGS = re.compile(r"'(?:[^']|'')*'")
+_PG_WRITE_WORD = re.compile(r"\b(INSERT|UPDATE|DELETE|MERGE|CREATE|DROP|ALTER|TRUNCATE|GRANT|REVOKE|COPY|CALL|DO|VACUUM|REINDEX|CLUSTER|LOCK|COMMIT|ROLLBACK|BEGIN)\b", re.I)
+
+
+def _pg_refusal(sql: str) -> str | None:
+    """Return what makes ``sql`` not a read-only statement twoterm runs on PostgreSQL, or None."""
+    bare = _PG_COMMENTS.sub(" ", sql).lstrip(" \t\r\n(")
+    word = (re.match(r"[A-Za-z]+", bare) or [""])[0].upper()
+    if word not in _PG_READ_STARTS:
+        return f"{word or 'this statement'} is not allowed"
+    for name in _PG_CALL.findall(bare):
+        if name.lower() in PG_UNSAFE_FUNCTIONS:
+            return f"function {name.lower()}() is not allowed"
+    return None
+
+
+@contextmanager
+def _stream_postgres(url: str, sql: str, timeout_s: float | None, cancelled: Callable[[], bool] | None) -> Iterator[Rows]:
+    """Yield the rows of one read-only statement on a PostgreSQL database.
+
+    Four guards, each enough for the common case and together for the odd one:
+    the statement must start as a query (SELECT, WITH, VALUES, TABLE); it runs
+    as a server-side cursor (``DECLARE ... CURSOR FOR``), which PostgreSQL
+    accepts only for one query without data-modifying parts, sent with the
+    extended protocol, which carries exactly one statement (no ``; COMMIT;
+    DELETE``); the transaction is ``SET TRANSACTION READ ONLY`` (no table,
+    sequence or large-object write) and is always rolled back; a few
+    functions a read-only transaction still allows are refused by name
+    (:data:`PG_UNSAFE_FUNCTIONS`). A ``statement_timeout`` stops a long query
+    (and each fetch) on the server; ``cancelled()`` is polled by a thread that
+    cancels the query on the server. A database role with only SELECT
+    rights is still the strongest guard: see docs/distributed.md.
+    """
+    why = _pg_refusal(sql)
+    if why is not None:
+        raise ReadOnlyViolation(f"refused: twoterm sql is read-only ({why})")
+    import psycopg
+    from psycopg import errors as pg_errors
+
+    engine = _make_engine(url)
+    stop = threading.Event()
+    state = {"cancelled": False}
+
+    def translate_error(exc: Exception) -> Exception:
+        if isinstance(exc, pg_errors.QueryCanceled):
+            if state["cancelled"]:
+                return QueryCancelled("query stopped")
+            return QueryTimeout(f"query stopped after {timeout_s:g} s (raise the limit with --timeout SECONDS, 0 for none)")
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        if isinstance(exc, pg_errors.ReadOnlySqlTransaction) or "data-modifying" in first:
+            return ReadOnlyViolation(f"refused: twoterm sql is read-only ({first})")
+        if "multiple commands" in first:
+            return ReadOnlyViolation("refused: twoterm sql is read-only and runs one statement at a time")
+        if isinstance(exc, pg_errors.SyntaxError):
+            # A query cursor cannot hold a write: name the write rather than the parser's complaint.
+            word = _PG_WRITE_WORD.search(_PG_COMMENTS.sub(" ", _PG_STRINGS.sub("''", sql)))
+            if word:
+                return ReadOnlyViolation(f"refused: twoterm sql is read-only ({word.group(1).upper()} is not allowed)")
+        return StoreError(f"SQL error: {first}")
+
+    @contextmanager
+    def translate():
+        try:
+            yield
+        except psycopg.Error as exc:
+            raise translate_error(exc) from None
+
+    def watch(conn) -> None:
+        while not stop.wait(0.05):
+            if cancelled():
+                state["cancelled"] = True
+                conn.cancel()
+                return
+
+    try:
+        with wrap_db_errors(display_url(url)):
+            raw = engine.raw_connection()
+    except StoreError:
+        engine.dispose()
+        raise
+    conn = raw.driver_connection
+    watcher = None
+    try:
+        with translate():
+            conn.execute("SET TRANSACTION READ ONLY")
+            # 0 means no limit to PostgreSQL as to --timeout.
+            conn.execute(f"SET LOCAL statement_timeout = {int(round((timeout_s or 0) * 1000))}")
+        if cancelled is not None:
+            watcher = threading.Thread(target=watch, args=(conn,), name="twoterm-sql-cancel", daemon=True)
+            watcher.start()
+        cur = conn.cursor(name="twoterm_sql")
+        with translate():
+            cur.execute(sql)
+        cols = [d.name for d in cur.description] if cur.description else []
+        yield Rows(cols, lambda: cur.fetchmany(_FETCH), translate)
+    finally:
+        stop.set()
+        if watcher is not None:
+            watcher.join()
+        try:
+            conn.rollback()
+        except psycopg.Error:
+            pass
+        raw.close()
+        engine.dispose()
