@@ -60,8 +60,9 @@ class EpisodeActor:
         threadpool_limits(1)
         self.state = WorkerState()
 
-    def pid(self) -> int:
-        return os.getpid()
+    def getenv(self, name: str) -> str | None:
+        """Return the actor's environment variable ``name`` (what runtime_env set: MUJOCO_GL)."""
+        return os.environ.get(name)
 
     def run(self, task: SeedTask) -> list[tuple[ArmConfig, EpisodeResult]]:
         return self.state.run(task)
@@ -95,7 +96,8 @@ class RayExecutor:
         self.address = address
         self.in_flight = in_flight
         self.ray = import_ray()
-        self.actors: list = []  # the live actors of the current run (a test kills one)
+        self.actors: list = []  # the live actors of the current run
+        self.load: dict = {}  # actor -> tasks it holds now (a test kills a busy one)
         self.reruns = 0  # tasks re-run after their actor died
         self._own_session = False
 
@@ -122,7 +124,7 @@ class RayExecutor:
                 self.ray.kill(a, no_restart=True)
             except Exception:  # an actor already gone; nothing to stop
                 pass
-        self.actors = []
+        self.actors, self.load = [], {}
         if self._own_session:
             self.ray.shutdown()
             self._own_session = False
@@ -149,10 +151,9 @@ class RayExecutor:
         order = list(queue)
         index = {id(t): i for i, t in enumerate(order)}
         pending: dict = {}  # object ref -> (actor, task)
-        load: dict = {}  # actor -> tasks in flight
         try:
             self.actors = [self._new_actor() for _ in range(min(self.workers, len(queue)))]
-            load = {a: 0 for a in self.actors}
+            load = self.load = {a: 0 for a in self.actors}
 
             def fill() -> None:
                 for a in self.actors:
