@@ -123,7 +123,7 @@ _SHARED = [
     ("episodes", Annotated[int, _opt("--episodes", "-n", metavar="N", help="Matched episodes per arm (paper: 6 runs x 32 = 192).")], 192),
     ("seed_start", Annotated[int, _opt("--seed-start", metavar="SEED", help="First seed; every arm runs seeds SEED to SEED+N-1.")], 0),
     ("workers", Annotated[Optional[int], _opt("--workers", "-j", metavar="N", show_default="all cores", help="Worker processes (Ray actors with --executor ray).")], None),
-    ("executor", Annotated[str, _opt("--executor", metavar="NAME", help="Where episodes run: local (worker processes) or ray (Ray actors; pip install 'twoterm[ray]').")], "local"),
+    ("executor", Annotated[str, _opt("--executor", metavar="NAME", help="Where episodes run: local (worker processes) or ray (Ray actors; needs the ray extra).")], "local"),
     ("ray_address", Annotated[Optional[str], _opt("--ray-address", metavar="ADDR", show_default="a local Ray with --workers CPUs",
                                                   help="--executor ray: auto or HOST:PORT joins a running cluster (docs/distributed.md).")], None),
     ("db", DbOption, None),

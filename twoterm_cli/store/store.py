@@ -152,8 +152,8 @@ class Store:
             if ep_id is None:
                 return False
             if rec.steps:
-                conn.execute(insert(Step), _step_rows(ep_id, rec))
-                conn.execute(insert(StepClearance), _clearance_rows(ep_id, rec))
+                _insert_many(conn, Step, _step_rows(ep_id, rec))
+                _insert_many(conn, StepClearance, _clearance_rows(ep_id, rec))
             if rec.activations:
                 conn.execute(insert(PredicateActivation), [
                     {"episode_id": ep_id, "predicate": p, "margin_m": float(m), "active_steps": int(n)}
@@ -173,6 +173,26 @@ def _insert_ignore(conn: Connection, model, values: dict, keys: list[str]) -> in
             return conn.execute(insert(model).values(**values)).inserted_primary_key[0]
     except IntegrityError:
         return None
+
+
+def _insert_many(conn: Connection, model, rows: list[dict]) -> None:
+    """Insert ``rows`` (all with the same keys) in the connection's transaction.
+
+    On PostgreSQL through psycopg 3 the rows go by COPY, several times faster
+    than batched INSERTs for an episode's hundreds of step rows; it matters
+    there, where one driver stores what a whole cluster simulates.
+    """
+    if not rows:
+        return
+    if conn.dialect.name == "postgresql" and conn.dialect.driver == "psycopg":
+        cols = list(rows[0])
+        names = ", ".join(f'"{c}"' for c in cols)  # the models' own column names
+        with conn.connection.driver_connection.cursor() as cur:
+            with cur.copy(f'COPY "{model.__tablename__}" ({names}) FROM STDIN') as copy:
+                for r in rows:
+                    copy.write_row([r[c] for c in cols])
+        return
+    conn.execute(insert(model), rows)
 
 
 def _process_alive(pid: int, started_at: datetime | None) -> bool:
