@@ -23,6 +23,27 @@ from twoterm_cli.experiments import Settings, reach, run_plan
 from twoterm_cli.store import open_store
 
 
+def _fresh_import_s(n: int) -> float:
+    """Return the wall time of n fresh Ray actors importing what an episode needs, in parallel."""
+    import ray
+
+    @ray.remote(num_cpus=1)
+    class Importer:
+        def load(self) -> bool:
+            import robosuite  # noqa: F401
+
+            from twoterm_cli.workcells import env  # noqa: F401
+            return True
+
+    t0 = time.perf_counter()
+    actors = [Importer.remote() for _ in range(n)]
+    ray.get([a.load.remote() for a in actors])
+    dt = time.perf_counter() - t0
+    for a in actors:
+        ray.kill(a)
+    return dt
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=24)
@@ -53,6 +74,13 @@ def main() -> None:
     if ("ray", 2) in rates:
         over = (times[("ray", 2)] - times[("local", 2)]) / args.episodes * 1000
         print(f"ratio ray 2 / local 2: {rates[('ray', 2)] / rates[('local', 2)]:.2f}; Ray overhead {over:.0f} ms per episode")
+        # Most of it is fixed: an actor is a fresh process that imports robosuite
+        # and twoterm, where the local pool forks a parent that has them loaded.
+        warm = _fresh_import_s(2)
+        fixed = warm / args.episodes * 1000
+        print(f"  of which fixed: a fresh Ray worker imports robosuite and twoterm in {warm:.1f} s"
+              f" ({fixed:.0f} ms per episode over {args.episodes}); the rest, {over - fixed:.0f} ms per episode,"
+              " is scheduling and moving records")
     kid = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
     me = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak RSS: local worker {kid:.0f} MB; parent (1-worker run simulates in-process) {me:.0f} MB")

@@ -105,9 +105,9 @@ def test_every_earlier_revision_upgrades_then_works(db_url, revision):
         open_store(db_url)
     engine = open_engine(db_url, check=False)
     assert current_revision(engine) == revision
-    upgrade(engine)
-    assert current_revision(engine) == head_revision()
     engine.dispose()
+    r = CliRunner().invoke(app, ["db", "upgrade", "--db", db_url])
+    assert r.exit_code == 0 and f"{revision} -> {head_revision()}" in r.output, r.output
     store = open_store(db_url)
     _, rows = query(db_url, "SELECT workcell, episodes FROM arm_summary ORDER BY arm_id")
     assert rows[0] == ("fixture_bench", 1)

@@ -106,6 +106,8 @@ class RayExecutor:
         ray = self.ray
         if ray.is_initialized():
             return
+        # twoterm reports to no one on its user's behalf; a user who wants Ray's usage statistics sets it.
+        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
         kw = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
         try:
             if self.address is None:
