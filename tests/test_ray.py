@@ -1,5 +1,5 @@
-"""The Ray executor on a local Ray with 2 CPUs: the same records and rows as the local pool, a killed actor's
-episode re-run elsewhere, MUJOCO_GL through runtime_env, and a clear exit 2 without the extra.
+"""The Ray executor on a local Ray with 2 CPUs: the same rows as the local pool, also when an actor is killed
+mid-run (its episode re-run elsewhere), MUJOCO_GL through runtime_env, and a clear exit 2 without the extra.
 
 Real actors and real physics (tiny episodes: a 15-step cap). Ray's start costs
 seconds, so one session serves the module; the executor uses a session it
@@ -10,16 +10,11 @@ import hashlib
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 from sqlalchemy import create_engine, text
 from typer.testing import CliRunner
 
 from twoterm_cli.cli import app
-from twoterm_cli.executor import LocalExecutor
-from twoterm_cli.experiments import Settings
-from twoterm_cli.experiments.commands import frontier
-from twoterm_cli.experiments.common import plan_tasks
 from twoterm_cli.store.engine import database_url
 
 ray = pytest.importorskip("ray", reason="the ray extra is not installed: pip install '.[ray]'")
@@ -44,47 +39,6 @@ def short_workcell(tmp_path_factory):
     p = tmp_path_factory.mktemp("wc") / "short_bench.toml"
     p.write_text(text_.replace('name = "frontier_bench"', 'name = "short_bench"'))
     return str(p)
-
-
-def _records(executor, tasks):
-    return {(arm.config_hash, task.seed): res.record for task, arm, res in executor.run(tasks)}
-
-
-def _same(a, b) -> None:
-    assert a.keys() == b.keys()
-    for k in a:
-        x, y = a[k], b[k]
-        for name, v in vars(x).items():
-            w = getattr(y, name)
-            if name == "wall_s":
-                continue
-            if isinstance(v, np.ndarray) and v.dtype.kind == "f":
-                assert np.array_equal(v, w, equal_nan=True), (k, name)
-            elif isinstance(v, np.ndarray):
-                assert v.shape == w.shape and v.tolist() == w.tolist(), (k, name)
-            else:
-                assert v == w, (k, name)
-
-
-def test_same_records_as_local_and_a_killed_actor_loses_only_its_episode(ray_session, short_workcell):
-    # (An undisturbed Ray run giving the local rows is the CLI test below.)
-    s = Settings(workcells=(short_workcell,), episodes=4, workers=2, max_steps=STEPS)
-    plan = frontier(s, "conjunctive", [0.010, 0.030])
-    tasks = plan_tasks(plan.arms, {}, s)
-    local = _records(LocalExecutor(1), tasks)
-    assert len(local) == 12 and all(r.status == "ok" for r in local.values())
-
-    # Kill the busiest actor as soon as the first seed is in: what it held runs again on a fresh actor.
-    ex = RayExecutor(2)
-    got, killed = {}, None
-    for task, arm, res in ex.run(tasks):
-        got[(arm.config_hash, task.seed)] = res.record
-        if killed is None:
-            killed = max(ex.load, key=ex.load.get)
-            assert ex.load[killed] >= 1
-            ray.kill(killed, no_restart=True)
-    assert ex.reruns >= 1
-    _same(got, local)
 
 
 def test_actors_get_mujoco_gl_through_runtime_env(ray_session, monkeypatch):
@@ -125,17 +79,34 @@ def _rows(db):
     return eps
 
 
-def test_cli_ray_into_postgresql_stores_the_rows_local_stores_into_sqlite(ray_session, short_workcell, tmp_path, pg_url):
-    args = ["frontier", "--predicate", "two-site", "--margins", "15", "--episodes", 3, "--max-steps", STEPS,
+def test_ray_into_postgresql_stores_the_rows_local_stores_into_sqlite_even_when_an_actor_dies(
+        ray_session, short_workcell, tmp_path, pg_url, monkeypatch):
+    # Kill the busiest of the two actors as soon as the first seed is in: what it
+    # held (one seed mid-episode, maybe one queued) runs again on a fresh actor.
+    seen = {}
+    real_run = RayExecutor.run
+
+    def run_killing_one(self, tasks):
+        for item in real_run(self, tasks):
+            if "killed" not in seen:
+                busiest = max(self.load, key=self.load.get)
+                seen["killed"] = self.load[busiest]
+                ray.kill(busiest, no_restart=True)
+            yield item
+        seen["reruns"] = self.reruns
+
+    monkeypatch.setattr(RayExecutor, "run", run_killing_one)
+    args = ["frontier", "--predicate", "two-site", "--margins", "15", "--episodes", 4, "--max-steps", STEPS,
             "--workcell", short_workcell, "--quiet", "--workers", 2]
     run = lambda *a: CliRunner().invoke(app, [str(x) for x in (*args, *a)])  # noqa: E731
     r = run("--db", tmp_path / "local.db")
     assert r.exit_code == 0, r.output
     r = run("--executor", "ray", "--db", pg_url)
     assert r.exit_code == 0, r.output
-    assert "6 episodes added" in r.output
+    assert "8 episodes added" in r.output
+    assert seen["killed"] >= 1 and seen["reruns"] >= 1
     local, remote = _rows(tmp_path / "local.db"), _rows(pg_url)
-    assert local == remote and len(local) == 6
+    assert local == remote and len(local) == 8
     # Resume: the same command again finds every (arm, seed) stored and runs nothing.
     r = run("--executor", "ray", "--db", pg_url)
     assert r.exit_code == 0 and "0 episodes added" in r.output, r.output
