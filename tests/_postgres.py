@@ -64,7 +64,8 @@ def _install() -> str | None:
         # A fresh machine may have no package lists yet.
         subprocess.run(["apt-get", "update", "-q"], env=env, capture_output=True, timeout=900)
         r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
-    return None if r.returncode == 0 else f"apt-get install postgresql failed: {r.stderr.strip().splitlines()[-1:]}"
+    last = (r.stderr.strip().splitlines() or ["no message"])[-1]
+    return None if r.returncode == 0 else f"apt-get install postgresql failed: {last}"
 
 
 def _run_as() -> pwd.struct_passwd | None:

@@ -331,4 +331,7 @@ def test_cli_db_sql_and_report_agree_across_backends(tmp_path, postgres_server):
 def test_unreachable_server_is_one_clean_line():
     r = CliRunner().invoke(app, ["db", "info", "--db", "postgresql+psycopg://nobody@127.0.0.1:1/none"])
     assert r.exit_code == 2 and "Traceback" not in r.output and "127.0.0.1" in r.output
-    assert database_url("postgresql://u@h/db") == "postgresql+psycopg://u@h/db"
+    for command in (["sql", "SELECT 1"], ["report"], ["frontier", "--episodes", "1", "--quiet"]):
+        r = CliRunner().invoke(app, [*command, "--db", "postgresql+psycopg://nobody:secret@127.0.0.1:1/none"])
+        assert r.exit_code == 2 and "Traceback" not in r.output and "secret" not in r.output, r.output
+        assert r.output.startswith("error: ") and "127.0.0.1" in r.output and len(r.output.strip().splitlines()) == 1

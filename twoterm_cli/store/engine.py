@@ -64,9 +64,6 @@ def database_url(db: str | os.PathLike | None = None) -> str:
             make_url(value)
         except sa_exc.ArgumentError:
             raise StoreError(f"--db {value!r} is not a database URL (expected e.g. sqlite:///path.db or postgresql+psycopg://host/db)") from None
-        if make_url(value).drivername == "postgresql":
-            # SQLAlchemy's default PostgreSQL driver is psycopg2; twoterm's extra installs psycopg 3.
-            value = "postgresql+psycopg" + value[len("postgresql"):]
         return value
     return f"sqlite:///{Path(value).expanduser()}"
 

@@ -327,6 +327,11 @@ def _stream_postgres(url: str, sql: str, timeout_s: float | None, cancelled: Cal
     except StoreError:
         engine.dispose()
         raise
+    except psycopg.Error as exc:
+        # raw_connection hands the driver's own error through (an unreachable server, a refused login).
+        engine.dispose()
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise StoreError(f"{display_url(url)}: {first}") from None
     conn = raw.driver_connection
     watcher = None
     try:
