@@ -135,6 +135,20 @@ def test_postgres_schema_names_its_constraints(pg_url):
     assert rows == []
 
 
+def test_sqlite_schema_is_the_one_it_always_was(tmp_path):
+    # Portable migrations must not change a SQLite file: unnamed keys (as in
+    # tests/fixtures and every existing database), the views' original text.
+    db = tmp_path / "s.db"
+    open_store(db).engine.dispose()
+    c = sqlite3.connect(db)
+    ddl = {name: sql for name, sql in c.execute("SELECT name, sql FROM sqlite_master WHERE sql IS NOT NULL")}
+    c.close()
+    assert not any("CONSTRAINT pk_" in v or "CONSTRAINT fk_" in v or "CONSTRAINT uq_arms" in v for v in ddl.values())
+    assert "UNIQUE (config_hash)" in ddl["arms"] and "CONSTRAINT uq_episodes_arm_seed UNIQUE (arm_id, seed)" in ddl["episodes"]
+    assert ddl["arm_summary"].startswith("CREATE VIEW arm_summary AS\nSELECT a.id AS arm_id")
+    assert "AVG(CASE WHEN e.success THEN 1.0 ELSE 0.0 END) AS success_rate" in ddl["arm_summary"]
+
+
 def test_round_trip_and_conflict_skip(db_url):
     store = open_store(db_url)
     run = store.start_run("frontier", ["frontier"])
