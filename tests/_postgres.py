@@ -108,7 +108,7 @@ class PostgresServer:
         self._count = itertools.count()
         self._run("initdb", "-D", str(self.data), "-U", PG_USER, "--auth=trust", "-E", "UTF8", "--no-locale", "--no-sync")
         opts = (f"-c listen_addresses=127.0.0.1 -c port={self.port} -c unix_socket_directories={self.dir}"
-                " -c fsync=off -c synchronous_commit=off -c full_page_writes=off -c max_connections=50")
+                " -c fsync=off -c synchronous_commit=off -c full_page_writes=off -c max_connections=150")
         self._run("pg_ctl", "-D", str(self.data), "-l", str(self.dir / "log"), "-o", opts, "-w", "-t", "60", "start")
 
     def _run(self, binary: str, *args: str) -> None:
