@@ -19,7 +19,7 @@ LAYERS = [
     ("policies",),
     ("records", "episodes", "sharing"),  # the rollout loop
     ("store",),
-    ("build", "executor", "experiments"),
+    ("build", "executor", "experiments", "training"),
     ("stats", "report"),
     ("cli", "__main__"),
 ]

@@ -34,3 +34,8 @@ def migrations_dir():
 def protocols_dir():
     """Return the folder of the built-in study protocols."""
     return resources.files("twoterm_cli.protocols")
+
+
+def policy_checkpoints_dir():
+    """Return the folder of the policy checkpoints shipped inside the package (a Traversable)."""
+    return resources.files("twoterm_cli.policies").joinpath("checkpoints")

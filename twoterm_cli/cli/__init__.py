@@ -9,6 +9,7 @@ import typer
 from .. import __version__
 from . import db as _db
 from . import experiments as _ex
+from . import policy as _policy
 from . import report as _report
 from . import sql as _sql
 from . import study as _study
@@ -28,6 +29,7 @@ app.command("study")(_study.study)
 app.command("report")(_report.report)
 app.add_typer(_workcells.app, name="workcells")
 app.add_typer(_db.app, name="db")
+app.add_typer(_policy.app, name="policy")
 app.command("sql")(_sql.sql)
 
 

@@ -1,7 +1,8 @@
 """The policy registry: which policies exist, how each is named, checked, built and labelled.
 
 A policy is named by a plain name (``scripted``, ``scripted_arc``) or by a
-kind and a checkpoint path (``openvla:PATH``). Each entry says whether it
+kind and a checkpoint path (``openvla:PATH``, ``bc:PATH``); a checkpoint kind
+that ships a checkpoint (``bc``) also takes its plain name. Each entry says whether it
 reads camera images, how to check its options before any episode starts,
 and how to build it; building imports its module lazily, so the registry
 itself loads nothing heavy.
@@ -28,6 +29,8 @@ class PolicyEntry:
     needs_image: bool = False  # the workcell must render the agentview camera
     checkpoint: bool = False  # named kind:PATH, identified by the checkpoint's digest
     options: tuple[str, ...] = ()  # the policy options (CLI) it takes
+    default_path: Callable[[], str] | None = None  # the shipped checkpoint its plain name means
+    digest: Callable[[str], str] | None = None  # digest(path); default: checkpoint_digest of the file(s)
 
 
 def _scripted(path=None, **_):
@@ -54,11 +57,37 @@ def _openvla_check(path, **options):
     check_openvla(path, **options)
 
 
+def _bc(path, **_):
+    from .bc import BCPolicy
+
+    return BCPolicy.load(path)
+
+
+def _bc_check(path, **_):
+    from .bc import check_bc
+
+    check_bc(path)
+
+
+def _bc_default():
+    from .bc import shipped_checkpoint
+
+    return shipped_checkpoint()
+
+
+def _bc_digest(path):
+    from .bc import bc_digest
+
+    return bc_digest(path)
+
+
 POLICIES: dict[str, PolicyEntry] = {e.name: e for e in (
     PolicyEntry("scripted", "scripted", _scripted),
     PolicyEntry("scripted_arc", "scripted (arc)", _scripted_arc),
     PolicyEntry("openvla", "OpenVLA", _openvla, _openvla_check, needs_image=True, checkpoint=True,
                 options=("unnorm_key", "instruction", "trust_remote_code", "center_crop", "device")),
+    PolicyEntry("bc", "BC (scripted demos)", _bc, _bc_check, checkpoint=True, default_path=_bc_default,
+                digest=_bc_digest),
 )}
 
 
@@ -70,7 +99,10 @@ def register_policy(entry: PolicyEntry) -> PolicyEntry:
 
 def choices() -> list[str]:
     """Return the policy names as the command line takes them (``kind:PATH`` for checkpoints)."""
-    return [f"{e.name}:PATH" if e.checkpoint else e.name for e in POLICIES.values()]
+    out = []
+    for e in POLICIES.values():
+        out += ([e.name] if e.default_path else []) + [f"{e.name}:PATH" if e.checkpoint else e.name]
+    return out
 
 
 def resolve(name: str) -> tuple[PolicyEntry, str | None]:
@@ -79,6 +111,8 @@ def resolve(name: str) -> tuple[PolicyEntry, str | None]:
     e = POLICIES.get(kind)
     if e is not None and (e.checkpoint == bool(sep)) and (not e.checkpoint or path):
         return e, (path or None)
+    if e is not None and e.default_path is not None and not sep:
+        return e, e.default_path()
     if e is not None and e.checkpoint:
         raise PolicyError(f"policy {kind!r} needs a checkpoint: --policy {kind}:PATH")
     raise PolicyError(f"unknown policy {name!r}{suggest(name, choices())}; choose {', '.join(choices())}")
@@ -109,7 +143,7 @@ def policy_digest(name: str) -> str:
         return ""
     if not Path(path).expanduser().exists():
         raise PolicyError(f"checkpoint not found: {path}")
-    return checkpoint_digest(path)
+    return e.digest(path) if e.digest is not None else checkpoint_digest(path)
 
 
 def label(name: str) -> str:
@@ -118,4 +152,5 @@ def label(name: str) -> str:
         e, path = resolve(name)
     except PolicyError:
         return name
-    return f"{e.label} ({Path(path).name})" if path else e.label
+    explicit = path and ":" in str(name)  # a shipped checkpoint named by its plain name needs no file name
+    return f"{e.label} ({Path(path).name})" if explicit else e.label
