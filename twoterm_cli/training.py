@@ -244,7 +244,7 @@ def train(demos: Demos, cfg: TrainConfig, progress: Callable[[int, int, float], 
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
-                total += float(loss) * len(b)
+                total += float(loss.detach()) * len(b)
             sched.step()
             losses.append(total / n)
             if progress is not None:

@@ -91,13 +91,19 @@ class MLP:
 
 # -- checkpoints ---------------------------------------------------------------------------------
 
+def _c_order(a) -> np.ndarray:
+    # np.ascontiguousarray would turn a 0-d array (the meta string) into a 1-d one.
+    a = np.asarray(a)
+    return a if a.flags.c_contiguous else a.copy(order="C")
+
+
 def content_hash(arrays: dict[str, np.ndarray]) -> str:
     """Return the hex SHA-256 of ``arrays`` (every name but 'content_hash'), by name, dtype, shape and bytes."""
     h = hashlib.sha256()
     for name in sorted(arrays):
         if name == "content_hash":
             continue
-        a = np.ascontiguousarray(arrays[name])
+        a = _c_order(arrays[name])
         h.update(f"{name}\0{a.dtype.str}\0{a.shape}\0".encode())
         h.update(a.tobytes())
     return h.hexdigest()
@@ -118,7 +124,7 @@ def save_checkpoint(path: str | Path, arrays: dict[str, np.ndarray]) -> str:
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as z:
         for name in sorted(arrays):
             data = io.BytesIO()
-            np.lib.format.write_array(data, np.ascontiguousarray(arrays[name]), allow_pickle=False)
+            np.lib.format.write_array(data, _c_order(arrays[name]), allow_pickle=False)
             info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
             info.external_attr = 0o644 << 16
             z.writestr(info, data.getvalue())
