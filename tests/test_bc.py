@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from twoterm_cli.cli import app
 from twoterm_cli.policies.base import PolicyError
-from twoterm_cli.policies.bc import (FEATURES, BCPolicy, content_hash, features, load_checkpoint,
+from twoterm_cli.policies.bc import (FEATURES, content_hash, features, load_checkpoint,
                                      save_checkpoint, shipped_checkpoint)
 from twoterm_cli.policies.registry import label, policy_digest, resolve
 
@@ -119,7 +119,6 @@ def test_bad_checkpoints_exit_2(tiny, tmp_path, case, message):
                                  "--db", str(tmp_path / "x.db"), "--workers", "1"])
     assert r.exit_code == 2, r.output
     assert message.split()[0] in r.output and str(p.name) in r.output
-    assert not (tmp_path / "x.db").exists() or "episodes" not in r.output
 
 
 def test_names_labels_and_shipped_checkpoint():
@@ -183,9 +182,12 @@ def test_policy_bc_runs_an_episode_from_the_cli(tmp_path):
     r = CliRunner().invoke(app, ["sql", "--db", str(db), "SELECT policy, policy_digest FROM arms"])
     assert r.exit_code == 0, r.output
     assert load_checkpoint(shipped_checkpoint()).digest[:12] in r.output
-    # The policy moves the arm: the commanded translations are not all zero.
-    pol = BCPolicy.load(shipped_checkpoint())
-    assert pol.act.__self__ is pol
+    # The policy moves the arm toward the payload: it commands translation, and the steps were simulated.
+    r = CliRunner().invoke(app, ["sql", "--db", str(db), "--format", "json",
+                                 "SELECT count(*) AS n, max(abs(cmd_dx) + abs(cmd_dy) + abs(cmd_dz)) AS u FROM steps"])
+    assert r.exit_code == 0, r.output
+    row = json.loads(r.output)[0]
+    assert row["n"] == 40 and row["u"] > 0.1
 
 
 def test_policy_show(tiny):

@@ -215,10 +215,10 @@ def _check_shapes(path, arrays: dict, meta: dict) -> None:
 class BCPolicy:
     """The frozen behaviour-cloning policy: one forward pass per control step, pure numpy.
 
-    With an action chunk of k > 1 the network predicts the next k actions
-    and the policy executes the first only (receding horizon: it re-plans
-    every step, so a fallback's correction is seen at once); the chunk is a
-    training target that smooths the learned command.
+    With an action chunk of k > 1 the network predicts the next k actions;
+    the policy executes the first one's translation and rotation (receding
+    horizon: it re-plans every step, so a fallback's correction is seen at
+    once) and the gripper the chunk's majority asks for.
     """
 
     name = "bc"
@@ -246,10 +246,13 @@ class BCPolicy:
     def act(self, obs) -> np.ndarray:
         c = self.ckpt
         x = (features(obs) - c.obs_mean) / c.obs_std
-        y = c.net(x)[:ACTION_DIM] * c.act_std + c.act_mean
+        chunk = c.net(x).reshape(c.chunk, ACTION_DIM) * c.act_std + c.act_mean
+        y = chunk[0].copy()
         y[self._const] = c.act_mean[self._const]
-        # The demos' gripper is +-1; a regression between the two means "switching now": pick a side.
-        y[6] = 1.0 if y[6] >= 0.0 else -1.0
+        # The demos' gripper is +-1 and switches where a hidden per-episode draw (grasp height,
+        # release height) says, so one step's regression stays on the majority side and never
+        # switches. The chunk looks ahead: close (open) once most of the next k steps would be closed.
+        y[6] = 1.0 if chunk[:, 6].mean() >= 0.0 else -1.0
         return y
 
 

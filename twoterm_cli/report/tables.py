@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 from ..arms import ArmConfig
 from ..filter.registry import FALLBACKS, label, occupancy_predicates
+from ..policies.registry import label as policy_label
 from ..stats import paired
 from ..workcells.spec import WorkcellError, WorkcellSpec, load
 from .data import ArmData
@@ -94,7 +95,7 @@ def dropped_notes(arms: list[ArmData], seeds: set[int]) -> list[str]:
 
 
 def _notes(workcell: str, policy: str, allowance_m: float, arms: list[ArmData], seeds: set[int], extra: str = "") -> list[str]:
-    out = [f"workcell: {workcell}", f"policy: {policy}", f"hazard allowance: {mm(allowance_m)} mm", f"matched episodes: {len(seeds)}"]
+    out = [f"workcell: {workcell}", f"policy: {policy_label(policy)}", f"hazard allowance: {mm(allowance_m)} mm", f"matched episodes: {len(seeds)}"]
     return out + dropped_notes(arms, seeds) + ([extra] if extra else [])
 
 
@@ -195,7 +196,7 @@ def reach_table(arms: list[ArmData], allowance_m: float) -> TableData:
         cf = a.contact_free_share(allowance_m)
         vals.append({"workcell": a.config.workcell, "success": a.success_rate(), "hazard": a.hazard_rate(allowance_m),
                      "tightest_m": t, "n": a.n, "contact_free": cf, "errors": a.errors})
-        rows.append([a.config.workcell, conductor, pair, height, a.config.policy, str(a.n), rate(a.success_rate()),
+        rows.append([a.config.workcell, conductor, pair, height, policy_label(a.config.policy), str(a.n), rate(a.success_rate()),
                      rate(a.hazard_rate(allowance_m)), pct(cf), shown])
     notes = [f"hazard allowance: {mm(allowance_m)} mm",
              "pair: gap between the busbars' facing surfaces (2s); height: busbar tops above the bench",
