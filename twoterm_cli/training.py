@@ -46,7 +46,7 @@ class TrainConfig:
     demos: int = 200  # scripted episodes run; the successful ones are kept
     demo_seed_start: int = DEMO_SEED_START
     hidden: tuple[int, ...] = (256, 256)
-    chunk: int = 1  # actions predicted per step (the first is executed)
+    chunk: int = 10  # actions predicted per step (the first is executed; the gripper follows the majority)
     epochs: int = 60
     batch: int = 256
     lr: float = 1e-3

@@ -23,7 +23,7 @@ def train(
     epochs: Annotated[int, typer.Option("--epochs", help="Training epochs.")] = 60,
     seed: Annotated[int, typer.Option("--seed", help="Training seed (initial weights, minibatch order).")] = 0,
     hidden: Annotated[str, typer.Option("--hidden", metavar="W,W", help="Hidden layer widths.")] = "256,256",
-    chunk: Annotated[int, typer.Option("--chunk", help="Actions predicted per step (the first is executed).")] = 1,
+    chunk: Annotated[int, typer.Option("--chunk", help="Actions predicted per step (the first is executed; the gripper follows their majority).")] = 10,
     workers: Annotated[int, typer.Option("--workers", help="Processes collecting demos (training is one thread).")] = 1,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", metavar="", help="No progress display.")] = False,
 ) -> None:
