@@ -4,8 +4,9 @@
                             [--baseline]
 
 1. Trains ``twoterm policy train --workcell frontier_bench --demos N --workers W``
-   (demos and training together; target <= 10 min on 2 cores), unless
-   ``--skip-train`` reuses the checkpoint at ``--out``.
+   (demos and training together; target <= 10 min on 2 cores; wall and CPU
+   seconds, since the 2 cores may be shared), unless ``--skip-train`` reuses
+   the checkpoint at ``--out``; says whether it is byte for byte the shipped one.
 2. Runs ``twoterm reach --policy bc:OUT`` unfiltered on frontier_bench for
    ``--episodes`` (evaluation seeds 0.., disjoint from the demo seeds) and
    reads success and the 20 mm hazard rate from the store (targets: success
@@ -20,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -31,10 +33,14 @@ import numpy as np
 TWOTERM = [sys.executable, "-m", "twoterm_cli"]
 
 
-def _run(args: list[str]) -> float:
+def _run(args: list[str]) -> tuple[float, float]:
+    """Run a twoterm command; return (wall seconds, CPU seconds of it and its workers)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run([*TWOTERM, *args], check=True)
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def _rates(db: str, policy: str, allowance_m: float = 0.020) -> dict:
@@ -96,12 +102,12 @@ def main() -> None:
     db = args.db or os.path.join(tmp, "bc.db")
     result: dict = {"demos": args.demos, "workers": args.workers, "cores": os.cpu_count()}
     if not args.skip_train:
-        result["train_wall_s"] = _run(["policy", "train", "--workcell", "frontier_bench", "--demos", str(args.demos),
+        result["train_wall_s"], result["train_cpu_s"] = _run(["policy", "train", "--workcell", "frontier_bench", "--demos", str(args.demos),
                                        "--epochs", str(args.epochs), "--workers", str(args.workers), "--out", out, "-q"])
     policy = f"bc:{out}"
     common = ["--workcell", "frontier_bench", "--episodes", str(args.episodes), "--workers", str(args.workers),
               "--db", db, "-q"]
-    result["eval_wall_s"] = _run(["reach", "--policy", policy, *common])
+    result["eval_wall_s"], result["eval_cpu_s"] = _run(["reach", "--policy", policy, *common])
     result["bc"] = _rates(db, policy)
     if args.baseline:
         _run(["reach", "--policy", "scripted", *common])
@@ -110,6 +116,10 @@ def main() -> None:
     with np.load(out) as z:
         meta = json.loads(str(z["meta"]))
     result["demos_kept"] = meta["demos_kept"]
+    from twoterm_cli.policies.bc import load_checkpoint, shipped_checkpoint
+
+    result["content_hash"] = load_checkpoint(out).digest
+    result["equals_shipped_checkpoint"] = result["content_hash"] == load_checkpoint(shipped_checkpoint()).digest
     result["checkpoint_bytes"] = Path(out).stat().st_size
     print(json.dumps(result, indent=2))
 

@@ -19,7 +19,7 @@ torch = pytest.importorskip("torch")
 
 from twoterm_cli.training import TrainConfig, clean_action, train_policy  # noqa: E402
 
-TINY = dict(workcell="frontier_bench", demos=2, epochs=3, hidden=(16, 16), batch=64)
+TINY = dict(workcell="frontier_bench", demos=2, epochs=3, hidden=(16, 16), batch=64, chunk=3)
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +53,7 @@ def test_checkpoint_round_trip(tiny, tmp_path):
     save_checkpoint(tmp_path / "copy.npz", arrays)
     assert (tmp_path / "copy.npz").read_bytes() == tiny.path.read_bytes()
     net = torch.nn.Sequential(torch.nn.Linear(len(FEATURES), 16), torch.nn.ReLU(), torch.nn.Linear(16, 16),
-                              torch.nn.ReLU(), torch.nn.Linear(16, 7)).double()
+                              torch.nn.ReLU(), torch.nn.Linear(16, 21)).double()
     with torch.no_grad():
         for i, m in enumerate(net[::2]):
             m.weight.copy_(torch.tensor(c.arrays[f"w{i}"], dtype=torch.float64))
@@ -86,7 +86,7 @@ def _meta_edit(**changes):
     ("version", "format version 99"),
     ("features", "other observation features"),
     ("shape", "layer 1 has weight"),
-    ("output", "outputs 7 values, expected 7 x chunk 2"),
+    ("output", "outputs 21 values, expected 7 x chunk 2"),
     ("no_meta", "missing meta"),
 ])
 def test_bad_checkpoints_exit_2(tiny, tmp_path, case, message):
