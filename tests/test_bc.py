@@ -119,6 +119,7 @@ def test_bad_checkpoints_exit_2(tiny, tmp_path, case, message):
                                  "--db", str(tmp_path / "x.db"), "--workers", "1"])
     assert r.exit_code == 2, r.output
     assert message.split()[0] in r.output and str(p.name) in r.output
+    assert not (tmp_path / "x.db").exists()  # refused before any episode or database
 
 
 def test_names_labels_and_shipped_checkpoint():
