@@ -21,7 +21,7 @@ LAYERS = [
     ("policies",),
     ("records", "episodes", "sharing"),  # the rollout loop
     ("store",),
-    ("build", "executor", "ray_executor", "experiments", "envs"),  # envs: the episode as a Gymnasium env; an arm's filter as a wrapper
+    ("build", "executor", "ray_executor", "experiments", "envs", "training"),  # envs: the episode as a Gymnasium env; an arm's filter as a wrapper
     ("stats", "report", "video"),  # video: stored episodes re-simulated, checked and rendered
     ("cli", "__main__"),
 ]

@@ -9,6 +9,7 @@ import typer
 from .. import __version__
 from . import db as _db
 from . import experiments as _ex
+from . import policy as _policy
 from . import power as _power
 from . import render as _render
 from . import report as _report
@@ -31,6 +32,7 @@ app.command("report")(_report.report)
 app.command("power")(_power.power)
 app.add_typer(_workcells.app, name="workcells")
 app.add_typer(_db.app, name="db")
+app.add_typer(_policy.app, name="policy")
 app.command("sql")(_sql.sql)
 app.command("render")(_render.render)
 
