@@ -130,8 +130,15 @@ def test_resume_never_reuses_another_configuration(tmp_path, wc, monkeypatch):
     code, out = _cli("frontier", "--margins", 20, "-n", 3, "-j", 1, "--db", db, "-w", wc, "-q")
     assert code == 0 and "6 episodes added" in out, out
     wc.write_text(wc.read_text().replace("separation_mm = 50", "separation_mm = 120").replace("height_mm = 196", "height_mm = 45"))
+    # One name is one workcell per database (tables and `report --workcell` go by name): the edited file is refused...
+    code, out = _cli("frontier", "--margins", 20, "-n", 3, "-j", 1, "--db", db, "-w", wc, "-q")
+    assert code == 2 and "already holds a different workcell named 'mine'" in out, out
+    # ... until it says it is another workcell; then it makes new arms and reuses nothing.
+    wc.write_text(wc.read_text().replace('name = "mine"', 'name = "mine_v2"'))
     code, out = _cli("frontier", "--margins", 20, "-n", 3, "-j", 1, "--db", db, "-w", wc, "-q")
     assert code == 0 and "6 episodes added" in out, out
+    wc.write_text(wc.read_text().replace('name = "mine_v2"', 'name = "mine"').replace("separation_mm = 120", "separation_mm = 50")
+                  .replace("height_mm = 45", "height_mm = 196"))
     c = sqlite3.connect(db)
     assert c.execute("SELECT COUNT(DISTINCT workcell_digest) FROM arms").fetchone()[0] == 2
     assert sorted(r[0] for r in c.execute("SELECT DISTINCT max_steps FROM arms")) == [5, 30]

@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import json
-from typing import Annotated
+from pathlib import Path
+from typing import Annotated, Optional
 
 import typer
 from rich.table import Table
 from rich.text import Text
 
 from ..workcells import spec as wspec
-from .common import handles_errors, out, plain
+from .common import error_line, handles_errors, out, plain, say
 
 app = typer.Typer(help="List the built-in workcells or show one's resolved parameters.", invoke_without_command=True)
 
@@ -55,7 +56,8 @@ def _derived(s: wspec.WorkcellSpec) -> dict:
 @handles_errors
 def show(
     name: Annotated[str, typer.Argument(help="A built-in workcell name or a path to a workcell TOML file.")],
-    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table (fields: docs/workcells.md).")] = False,
+    png: Annotated[Optional[Path], typer.Option("--png", metavar="FILE", help="Also draw a top view (bench, route, pick, place, modules, dimensions) into FILE.")] = None,
 ) -> None:
     """Print a workcell's resolved parameters (millimetres, degrees) and its derived geometry, after validation.
 
@@ -69,6 +71,10 @@ def show(
     s = wspec.load(name)
     d = s.describe()
     d["derived"] = _derived(s)
+    if png is not None:
+        from ..workcells.topview import write_topview
+
+        write_topview(s, png, tuple(d["derived"]["payload_half_extent_mm"]))
     if as_json:
         out.print_json(json.dumps(d))
         return
@@ -99,6 +105,34 @@ def show(
         g.add_row(f"module[{i}] distance from route", f"{m['route_distance_mm']:g}")
         verdicts = ", ".join(f"{r} mm: {'reachable' if ok else 'not reachable'}" for r, ok in m["span"].items())
         g.add_row(f"module[{i}] span w + rho >= s", verdicts)
-    for w in dv["warnings"]:
-        g.add_row("warning", w)
     out.print(g)
+    for w in dv["warnings"]:
+        error_line(w, "warning:", "yellow")
+    if png is not None:
+        say("top view written to ", str(png))
+
+
+@app.command()
+@handles_errors
+def init(
+    source: Annotated[str, typer.Argument(metavar="FROM", help="A built-in workcell name (e.g. frontier_bench) or a workcell file to start from.")],
+    new: Annotated[Path, typer.Argument(metavar="NEW.toml", help="The file to write; an existing file is never overwritten.")],
+    name: Annotated[Optional[str], typer.Option("--name", metavar="NAME", show_default="NEW's file name", help="The new workcell's name.")] = None,
+) -> None:
+    """Write a workcell as a commented template to edit: every field, its unit and valid range.
+
+    The template loads back to the same workcell, under its new name (by
+    default the new file's name without .toml). Check an edited file with
+    twoterm workcells show NEW.toml.
+    """
+    from ..workcells.template import template
+
+    s = wspec.load(source)
+    if new.exists():
+        raise wspec.WorkcellError(f"{new}: already exists; choose another file name (init never overwrites)")
+    text = template(s, name or new.stem)
+    try:
+        new.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise wspec.WorkcellError(f"{new}: cannot write: {exc.strerror or exc}") from None
+    say(f"wrote {new} (from {s.source}); edit it, then: twoterm workcells show ", str(new))

@@ -174,6 +174,7 @@ def run_arms(store: Store, command: str, argv: list[str], arms: list[ArmConfig],
     seeds. Resuming is implicit: seeds already stored with status ok are
     skipped, so the same command run again completes exactly the missing episodes.
     """
+    store.check_workcell_names(arms)
     run_id = store.start_run(command, argv)
     ids = [(store.arm_id(a), a) for a in arms]
     arm_of = {a.config_hash: i for i, a in ids}

@@ -17,9 +17,14 @@ from sqlalchemy.orm import Session
 
 from .. import __version__
 from ..arms import ArmConfig
+from ..errors import StoreError
 from .engine import database_url, display_url, open_engine, wrap_db_errors, write_transaction
 from .models import Arm, Episode, PredicateActivation, Run, Step, StepClearance
 from ..records import EpisodeRecord
+
+
+class WorkcellNameClash(StoreError):
+    """A workcell name already names different workcell content in this database."""
 
 
 def _now() -> datetime:
@@ -89,6 +94,28 @@ class Store:
         return stale
 
     # -- arms -----------------------------------------------------------------
+    def check_workcell_names(self, arms: list[ArmConfig]) -> None:
+        """Raise WorkcellNameClash if a workcell name of ``arms`` already names other content in this database.
+
+        Tables, figures and ``report --workcell NAME`` know a workcell by its
+        name, so one name must mean one workcell per database (identity stays
+        the content digest; rows from before digests were stored are not compared).
+        """
+        mine: dict[str, str] = {}
+        for a in arms:
+            if a.workcell_digest:
+                mine.setdefault(a.workcell, a.workcell_digest)
+        if not mine:
+            return
+        with self.session() as s:
+            rows = s.execute(select(Arm.workcell, Arm.workcell_digest).distinct()
+                             .where(Arm.workcell.in_(list(mine)), Arm.workcell_digest.is_not(None), Arm.workcell_digest != ""))
+            for name, dig in rows:
+                if dig != mine[name]:
+                    raise WorkcellNameClash(
+                        f"{self.display_url} already holds a different workcell named {name!r} (content {dig}, this one "
+                        f"{mine[name]}); give the edited file a new name, or use another --db")
+
     def arm_id(self, arm: ArmConfig) -> int:
         """Return the id of ``arm``, inserting it if new (arms are keyed by config hash)."""
         h = arm.config_hash

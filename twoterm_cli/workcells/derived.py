@@ -56,11 +56,39 @@ def module_geometry(spec: WorkcellSpec, w_max_m: float | None = None, margins_m=
 
 
 def layout_warnings(spec: WorkcellSpec) -> list[str]:
-    """Return warnings for layouts that load but cannot mean much (a module under the pick or place spot)."""
+    """Return warnings for layouts that load but cannot mean much.
+
+    A module under the pick or place spot, out of the robot's reach, or (with
+    a ``[layout]`` range) moved off the bench by the extreme offsets.
+    """
     out = []
     for i, m in enumerate(spec.modules):
         for what, xy in (("pick", spec.pick_m), ("place", spec.place_m)):
             d = math.dist(m.center_m, xy)
             if d < UNDER_SPOT_M + m.centre_offset_m:
                 out.append(f"module[{i}] is {d * 1000:.0f} mm from the {what} spot: the payload would start or end on it")
+    return out + _reach_and_layout_warnings(spec)
+
+
+def _reach_and_layout_warnings(spec: WorkcellSpec) -> list[str]:
+    from .spec import BENCH_HALF_M, REACH_M, ROBOT_BASE_M
+
+    out = []
+    for i, m in enumerate(spec.modules):
+        near = min(math.dist(t, ROBOT_BASE_M) for t in m.terminal_centers_xy())
+        if near > REACH_M:
+            out.append(f"module[{i}] is {near * 1000:.0f} mm from the robot's base, beyond its reach "
+                       f"({REACH_M * 1000:g} mm): the payload can never come near it")
+        lay = spec.layout
+        if lay is None:
+            continue
+        # The layout's extreme offsets must keep every busbar on the bench, else some episodes build a module in mid-air.
+        r = m.centre_offset_m + 0.5 * m.busbar_m[0]
+        hx, hy = BENCH_HALF_M
+        xs = (m.center_m[0] + lay.x_m[0] - r, m.center_m[0] + lay.x_m[1] + r)
+        ys = (m.center_m[1] + lay.y_m[0] - r, m.center_m[1] + lay.y_m[1] + r)
+        if xs[0] < -hx or xs[1] > hx or ys[0] < -hy or ys[1] > hy:
+            out.append(f"module[{i}] with the [layout] offsets can reach x {xs[0] * 1000:.0f} to {xs[1] * 1000:.0f}, "
+                       f"y {ys[0] * 1000:.0f} to {ys[1] * 1000:.0f} mm: off the bench (x within +-{hx * 1000:g}, "
+                       f"y within +-{hy * 1000:g} mm)")
     return out

@@ -1,0 +1,84 @@
+"""Authoring a workcell: `workcells init` round trip, layout warnings, `show --json` derived geometry, `--png`."""
+
+import json
+import math
+
+import pytest
+from typer.testing import CliRunner
+
+from twoterm_cli.cli import app
+from twoterm_cli.workcells.derived import layout_warnings, module_geometry
+from twoterm_cli.workcells.spec import builtin_names, load
+from twoterm_cli.workcells.template import template
+
+
+def _cli(*args):
+    r = CliRunner().invoke(app, [str(a) for a in args], catch_exceptions=False)
+    return r.exit_code, r.output
+
+
+@pytest.mark.parametrize("name", builtin_names())
+def test_template_loads_back_to_the_same_workcell(tmp_path, name):
+    spec = load(name)
+    p = tmp_path / f"{name}.toml"
+    p.write_text(template(spec))
+    back = load(str(p))
+    assert back.to_data() == spec.to_data() and back.digest == spec.digest
+    assert back.description == spec.description
+    assert "# " in p.read_text() and "separation_mm" in p.read_text()
+
+
+def test_init_writes_a_renamed_template_and_never_overwrites(tmp_path):
+    new = tmp_path / "my_bench.toml"
+    code, out = _cli("workcells", "init", "multi_module", new)
+    assert code == 0, out
+    mine, orig = load(str(new)), load("multi_module")
+    assert mine.name == "my_bench"
+    assert {**mine.to_data(), "name": "multi_module"} == orig.to_data()
+    code, out = _cli("workcells", "init", "frontier_bench", new)
+    assert code == 2 and "already exists" in out
+    code, out = _cli("workcells", "init", "frontier_bnch", tmp_path / "x.toml")
+    assert code == 2 and "did you mean 'frontier_bench'" in out
+
+
+def _edited(tmp_path, **repl):
+    text = template(load("frontier_bench"))
+    for old, new in repl.items():
+        assert old in text, old
+        text = text.replace(old, new)
+    p = tmp_path / "w.toml"
+    p.write_text(text)
+    return load(str(p))
+
+
+def test_layout_warnings(tmp_path):
+    assert layout_warnings(load("frontier_bench")) == []
+    under = _edited(tmp_path, **{"center_mm = [5, 0]": "center_mm = [-20, 200]"})
+    assert any("from the place spot" in w for w in layout_warnings(under))
+    far = _edited(tmp_path, **{"center_mm = [5, 0]": "center_mm = [450, 500]"})
+    assert any("beyond its reach" in w for w in layout_warnings(far))
+    drift = _edited(tmp_path, **{"center_mm = [5, 0]": "center_mm = [5, 540]", "# [layout]": "[layout]",
+                                 "# x_mm = [-60, 60]": "x_mm = [-60, 60]", "# y_mm": "y_mm", "# yaw_deg = [-45": "yaw_deg = [-45"})
+    assert any("off the bench" in w for w in layout_warnings(drift))
+
+
+def test_route_distance_is_to_the_segment():
+    spec = load("frontier_bench")  # route x = -20 from y -200 to 200; module centre at x = 5
+    (g,) = module_geometry(spec)
+    assert g.route_distance_m == pytest.approx(0.025)
+    assert math.dist(*g.terminal_centers) == pytest.approx(0.050 + 0.008)
+
+
+def test_show_json_derived_geometry_and_png(tmp_path):
+    png = tmp_path / "top.png"
+    code, out = _cli("workcells", "show", "frontier_bench", "--json", "--png", png)
+    assert code == 0, out
+    d = json.loads(out[out.index("{"):])
+    dv = d["derived"]
+    assert dv["payload_half_extent_mm"] == pytest.approx([18.0, 34.1], abs=0.15)  # the paper's carton
+    m = dv["modules"][0]
+    assert m["terminal_centers_mm"] == [[-24.0, 0.0], [34.0, 0.0]] and m["gap_mm"] == 50 and m["route_distance_mm"] == 25
+    assert m["span"] == {"5": True, "10": True, "20": True, "30": True}  # 34.1 + rho >= 25
+    assert dv["warnings"] == []
+    raw = png.read_bytes()
+    assert raw[:8] == b"\x89PNG\r\n\x1a\n" and len(raw) > 20_000

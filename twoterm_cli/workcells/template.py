@@ -1,0 +1,91 @@
+"""A workcell as a commented TOML template: what ``twoterm workcells init`` writes.
+
+The template is the spec written back in the file's own units (millimetres,
+degrees), every field present (defaults included) with a comment giving its
+unit and valid range, so a researcher edits numbers instead of looking up
+field names. It loads back to the same content (``load(template) == spec``).
+"""
+
+from __future__ import annotations
+
+import json
+
+from .spec import BENCH_HALF_M, LIMITS, PAYLOADS, REACH_M, WorkcellSpec
+
+
+def _num(v: float) -> str:
+    # Shortest text that reads back to the same float; integers without ".0".
+    r = round(float(v), 6)
+    return str(int(r)) if r == int(r) else repr(r)
+
+
+def _vec(vs) -> str:
+    return "[" + ", ".join(_num(v) for v in vs) + "]"
+
+
+def _str(s: str) -> str:
+    return json.dumps(s, ensure_ascii=False)  # a JSON string is a valid TOML basic string
+
+
+def template(spec: WorkcellSpec, name: str | None = None) -> str:
+    """Return ``spec`` as a commented TOML workcell file (named ``name`` if given)."""
+    hx, hy = (h * 1000 for h in BENCH_HALF_M)
+    mm = lambda v: v * 1000  # noqa: E731
+    lines = [
+        f"# A twoterm workcell, written from {spec.source or spec.name} by `twoterm workcells init`.",
+        "# Lengths in millimetres, angles in degrees, in the bench frame: origin at the centre of",
+        f"# the bench top (world height 0.80 m), x away from the robot (bench x within +-{hx:g}),",
+        f"# y to the robot's left (within +-{hy:g}), z up; the robot's base stands at x = -560, y = 0.",
+        "# Field reference: docs/workcells.md. `twoterm workcells show FILE` checks it.",
+        "",
+        "# The workcell's name: tables, figure panels, file names and `report --workcell` use it.",
+        f"name = {_str(name or spec.name)}",
+        "# One line for `twoterm workcells` (a label, not part of an arm's identity).",
+        f"description = {_str(spec.description or spec.name)}",
+        "# Label the report titles use: frontier, narrow, fixed, multi, held_out, second_policy, reach, carried.",
+        f"condition = {_str(spec.condition)}",
+        "# The task instruction handed to the policy.",
+        f"instruction = {_str(spec.instruction)}",
+        f"# The carried object: {', '.join(PAYLOADS)}.",
+        f"payload = {_str(spec.payload)}",
+        "# The workcell's own policy (--policy overrides): scripted, scripted_arc, openvla:PATH.",
+        f"policy = {_str(spec.policy)}",
+        f"# Episode length cap, control steps at 20 Hz (1-{LIMITS['max_steps']}).",
+        f"max_steps = {spec.max_steps}",
+        "",
+        "[task]",
+        f"# Where the payload starts: on the bench, within {REACH_M * 1000:g} mm of the robot's base.",
+        f"pick_mm = {_vec(map(mm, spec.pick_m))}",
+        "# Centre of the place target (as pick). The route is the straight line from pick to place.",
+        f"place_mm = {_vec(map(mm, spec.place_m))}",
+        f"# Success: payload centre within this radius of the place target, resting, released ((0, {LIMITS['place_radius_mm']:g}].",
+        f"place_radius_mm = {_num(mm(spec.place_radius_m))}",
+        f"# Uniform jitter of the start per episode ([0, {LIMITS['pick_jitter_mm']:g}]).",
+        f"pick_jitter_mm = {_num(mm(spec.pick_jitter_m))}",
+    ]
+    for m in spec.modules:
+        lines += [
+            "",
+            "[[module]]  # one table per battery module",
+            "# Module centre; both busbars must lie on the bench.",
+            f"center_mm = {_vec(map(mm, m.center_m))}",
+            "# Terminal axis angle, counter-clockwise seen from above, from the bench's +x axis ([-360, 360]).",
+            f"yaw_deg = {_num(m.yaw_deg)}",
+            f"# Gap between the two busbars' facing surfaces, the paper's 2s ((0, {LIMITS['separation_mm']:g}]).",
+            f"separation_mm = {_num(mm(m.separation_m))}",
+            f"# Busbar size: along the terminal axis, across it, height (each in (0, {LIMITS['busbar_mm']:g}]).",
+            f"busbar_mm = {_vec(map(mm, m.busbar_m))}",
+            f"# Busbar tops above the bench (above the busbar's own height, at most {LIMITS['height_mm']:g});",
+            "# the scripted policy carries the payload's bottom 175-265 mm above the bench.",
+            f"height_mm = {_num(mm(m.height_m))}",
+        ]
+    lay = spec.layout
+    lim = LIMITS["layout_mm"]
+    lines += ["", "# Per-episode offsets of every module's pose, drawn from the episode seed (held-out layout)."]
+    if lay is None:
+        lines += ["# Uncomment to sample the layout per episode:", "# [layout]",
+                  f"# x_mm = [-60, 60]  # within +-{lim:g}", "# y_mm = [-60, 60]", "# yaw_deg = [-45, 45]  # within +-180"]
+    else:
+        lines += ["[layout]", f"x_mm = {_vec(map(mm, lay.x_m))}  # within +-{lim:g}", f"y_mm = {_vec(map(mm, lay.y_m))}",
+                  f"yaw_deg = {_vec(lay.yaw_deg)}  # within +-180"]
+    return "\n".join(lines) + "\n"
