@@ -20,7 +20,7 @@ LAYERS = [
     ("records", "episodes", "sharing"),  # the rollout loop
     ("store",),
     ("build", "executor", "experiments"),
-    ("stats", "report"),
+    ("stats", "report", "episode_view"),
     ("cli", "__main__"),
 ]
 LAYER = {name: i for i, names in enumerate(LAYERS) for name in names}

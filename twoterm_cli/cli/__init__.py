@@ -8,6 +8,7 @@ import typer
 
 from .. import __version__
 from . import db as _db
+from . import episode as _episode
 from . import experiments as _ex
 from . import report as _report
 from . import sql as _sql
@@ -29,6 +30,7 @@ app.command("report")(_report.report)
 app.add_typer(_workcells.app, name="workcells")
 app.add_typer(_db.app, name="db")
 app.command("sql")(_sql.sql)
+app.command("episode")(_episode.episode)
 
 
 def _version(value: bool) -> None:
