@@ -509,7 +509,7 @@ def test_user_input_in_errors_prints_literally():
 
 def test_sql_values_print_literally(tmp_path):
     db = _synthetic_db(tmp_path / "m.db")
-    code, out, exc = _cli("sql", "SELECT '[/x]' AS a, '[bold red]x[/]' AS b, 'x\\' AS c, ':smile:' AS d", "--db", db)
+    code, out, exc = _cli("sql", "SELECT '[/x]' AS a, '[bold red]x[/]' AS b, 'x\\' AS c, ':smile:' AS d", "--db", db, "--format", "table")
     assert code == 0, (out, exc)
     assert "[/x]" in out and "[bold red]x[/]" in out and "x\\ " in out and ":smile:" in out
 

@@ -115,7 +115,7 @@ def test_rows_stream_as_they_are_produced(db):
 
 
 def test_table_shows_a_limited_number_of_rows_and_says_so(db):
-    code, out = _cli("sql", ENDLESS, "--db", db)
+    code, out = _cli("sql", ENDLESS, "--db", db, "-f", "table")
     assert code == 0, out
     assert "│ 1000 " in out and "│ 1001 " not in out
     assert "showing the first 1000 rows" in out
