@@ -15,6 +15,7 @@ from . import sql as _sql
 from . import study as _study
 from . import workcells as _workcells
 from .common import APP, AppOptions, DbOption, QuietOption
+from .helptext import TwotermGroup
 
 app = typer.Typer(
     name="twoterm",
@@ -22,6 +23,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    cls=TwotermGroup,
 )
 for _name in ("reach", "occupancy", "frontier", "fallback", "noise"):
     app.command(_name)(getattr(_ex, _name))

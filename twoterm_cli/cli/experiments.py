@@ -198,7 +198,14 @@ def _shell_db(store) -> str:
     return str(path) if path is not None else store.display_url
 
 
+def _notes(plan: ex.Plan, opts: ExperimentOptions) -> None:
+    for note in getattr(plan, "notes", ()):
+        if not opts.quiet:
+            error_line(note, "note:", "yellow")
+
+
 def _run(plan: ex.Plan, opts: ExperimentOptions) -> None:
+    _notes(plan, opts)
     store = open_store(opts.db)
     result = _execute(store, plan.command, lambda prog: ex.run_plan(store, plan, sys.argv[1:], prog), opts)
     _print_results(store, plan.command, [i for i, _ in result.arms], plan.settings, [result])
@@ -246,6 +253,7 @@ def frontier(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME",
     if not refine:
         _run(plan, opts)
         return
+    _notes(plan, opts)
     store = open_store(opts.db)
     results = [_execute(store, plan.command, lambda prog: ex.run_plan(store, plan, sys.argv[1:], prog), opts)]
     refined = _execute(store, "refine", lambda prog: ex.refine_frontier(store, plan.arms, plan.settings, refine, sys.argv[1:], prog), opts)

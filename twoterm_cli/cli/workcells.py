@@ -13,7 +13,7 @@ from rich.text import Text
 from ..workcells import spec as wspec
 from .common import error_line, handles_errors, out, plain, say
 
-app = typer.Typer(help="List the built-in workcells or show one's resolved parameters.", invoke_without_command=True)
+app = typer.Typer(help="List the built-in workcells, show one (parameters, derived geometry, warnings), or start your own from a template.", invoke_without_command=True)
 
 
 @app.callback()

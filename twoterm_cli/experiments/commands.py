@@ -26,6 +26,15 @@ class Plan:
     command: str
     arms: list[ArmConfig]
     settings: Settings
+    notes: tuple[str, ...] = ()  # what the command line should say before it runs (never an error)
+
+
+def _composite_notes(arms: list[ArmConfig]) -> tuple[str, ...]:
+    # The paper's composite without its floor is the conjunctive endpoint: legitimate, but easy to ask for by mistake.
+    if any(a.predicate == "composite" and a.floor_m is None for a in arms):
+        return ("composite without a floor is the conjunctive endpoint (the same admissible set as conjunctive at "
+                "each margin); add --floor MM (or --floors) for a floor",)
+    return ()
 
 
 def run_plan(store: Store, plan: Plan, argv: list[str] = (), progress: Progress | None = None) -> RunResult:
@@ -139,7 +148,8 @@ def frontier(settings: Settings, predicate: str, margins_m: list[float], floors_
                 if f is not None and m is not None and f > m:
                     continue
                 arms.append(_arm(settings, w, pred, m, f, fb, fallback_opts))
-    return Plan("frontier", _unique(arms), settings)
+    arms = _unique(arms)
+    return Plan("frontier", arms, settings, _composite_notes(arms))
 
 
 def fallback(settings: Settings, predicate: str, margin_m: float | None, fallbacks: list[str],
@@ -155,6 +165,11 @@ def fallback(settings: Settings, predicate: str, margin_m: float | None, fallbac
     fbs = [fallback_name(f) for f in fallbacks]
     if not fbs:
         raise ExperimentError("--fallbacks needs at least one value")
+    # A parameter of a fallback that is not run would be silently ignored: refuse it.
+    if (alpha != 0.5 or barrier_iterations != 3) and "barrier_projection" not in fbs:
+        raise ExperimentError("--alpha and --barrier-iterations apply to barrier_projection, which --fallbacks does not include")
+    if search_to_boundary and "sampled_search" not in fbs:
+        raise ExperimentError("--search-to-boundary applies to sampled_search, which --fallbacks does not include")
     opts = {"barrier_projection": {"alpha": float(alpha), "iterations": barrier_iterations},
             "sampled_search": {"to_boundary": bool(search_to_boundary)}}
     arms: list[ArmConfig] = []
@@ -162,7 +177,8 @@ def fallback(settings: Settings, predicate: str, margin_m: float | None, fallbac
         arms.append(_arm(settings, w))
         for fb in fbs:
             arms.append(_arm(settings, w, pred, margin_m, floor_m, fb, opts.get(fb)))
-    return Plan("fallback", _unique(arms), settings)
+    arms = _unique(arms)
+    return Plan("fallback", arms, settings, _composite_notes(arms))
 
 
 def noise(settings: Settings, predicate: str, margin_m: float, terminal_sigmas_m: list[float],
@@ -182,7 +198,8 @@ def noise(settings: Settings, predicate: str, margin_m: float, terminal_sigmas_m
             arms.append(_arm(settings, w, pred, margin_m, floor_m, fb, noise_kind="terminal", noise_sigma_m=float(s)))
         for s in payload_sigmas_m:
             arms.append(_arm(settings, w, pred, margin_m, floor_m, fb, noise_kind="payload", noise_sigma_m=float(s)))
-    return Plan("noise", _unique(arms), settings)
+    arms = _unique(arms)
+    return Plan("noise", arms, settings, _composite_notes(arms))
 
 
 
