@@ -138,6 +138,9 @@ def plot_traces(traces: list[EpisodeTrace], path: str | Path, allowance_m: float
             t = np.arange(tr.steps)
             who = "" if len(traces) == 1 else f" [arm {tr.arm_id}]"
             alpha = 1.0 if k == 0 else 0.6
+            # The pair's simultaneous clearance (the larger of the two) is what the allowance and conjunctive margin judge.
+            ax.plot(t, tr.pair_m[:, m] * 1000, styles[k % 4], color="#1f77b4", lw=4, alpha=0.25 * alpha,
+                    label=f"pair: larger of the two{who}")
             for j in (0, 1):
                 ax.plot(t, tr.true_m[:, m, j] * 1000, styles[k % 4], color=_TERMINAL_COLOURS[j], lw=1.3, alpha=alpha,
                         label=f"terminal {j} true{who}")
