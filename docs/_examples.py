@@ -142,7 +142,9 @@ def process(path: Path, fast_only: bool) -> tuple[list[str], list[str]]:
                     if b.kind == "setup":
                         for cmd in (ln.split("#", 1)[0].strip() for ln in body):
                             if cmd:
-                                runner.run(cmd)
+                                text = runner.run(cmd)
+                                if runner.rc != 0:
+                                    raise SystemExit(f"{path.name}: setup command failed: {cmd}\n{text}")
                         continue
                     replaced.append((b, _console(runner, body, workdir)))
             for b, body in sorted(replaced, key=lambda x: -x[0].start):
