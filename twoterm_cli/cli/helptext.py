@@ -83,9 +83,8 @@ class TwotermGroup(TyperGroup):
         try:
             rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         except _click.exceptions.ClickException as exc:
-            if type(exc).__name__ == "NoArgsIsHelpError":  # `twoterm` alone: the help was the answer
-                print(exc.format_message(), file=sys.stdout) if exc.format_message() else None
-                sys.exit(0)
+            if type(exc).__name__ == "NoArgsIsHelpError":  # `twoterm` alone: the help is printed, as Typer does
+                sys.exit(exc.exit_code)
             ctx = getattr(exc, "ctx", None)
             hint = f" (see: {ctx.command_path} --help)" if ctx is not None else ""
             error_line(f"{exc.format_message()}{hint}")
