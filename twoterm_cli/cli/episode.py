@@ -52,7 +52,7 @@ def _rows(s: dict) -> list[tuple[str, str]]:
 
 @handles_errors
 def episode(
-    arm: Annotated[int, typer.Option("--arm", metavar="ID", help="Arm id (the arms table; twoterm report and sql show it).")],
+    arm: Annotated[int, typer.Option("--arm", metavar="ID", help="Arm id: the arms table's id (twoterm sql \"SELECT id, predicate, margin_m, fallback FROM arms\" lists them).")],
     seed: Annotated[int, typer.Option("--seed", metavar="SEED", help="Episode seed.")],
     db: DbOption = None,
     allowance: Annotated[float, typer.Option("--allowance", metavar="MM", help="Hazard allowance, mm.")] = 20.0,
