@@ -10,6 +10,8 @@ from .. import __version__
 from . import db as _db
 from . import episode as _episode
 from . import experiments as _ex
+from . import power as _power
+from . import render as _render
 from . import report as _report
 from . import sql as _sql
 from . import study as _study
@@ -29,9 +31,11 @@ for _name in ("reach", "occupancy", "frontier", "fallback", "noise"):
     app.command(_name)(getattr(_ex, _name))
 app.command("study")(_study.study)
 app.command("report")(_report.report)
+app.command("power")(_power.power)
 app.add_typer(_workcells.app, name="workcells")
 app.add_typer(_db.app, name="db")
 app.command("sql")(_sql.sql)
+app.command("render")(_render.render)
 app.command("episode")(_episode.episode)
 
 
