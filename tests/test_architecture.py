@@ -22,7 +22,7 @@ LAYERS = [
     ("records", "episodes", "sharing"),  # the rollout loop
     ("store",),
     ("build", "executor", "ray_executor", "experiments", "envs", "training"),  # envs: the episode as a Gymnasium env; an arm's filter as a wrapper
-    ("stats", "report", "video"),  # video: stored episodes re-simulated, checked and rendered
+    ("stats", "report", "video", "episode_view"),  # video: stored episodes re-simulated, checked and rendered; episode_view: one stored episode's summary and plot
     ("cli", "__main__"),
 ]
 LAYER = {name: i for i, names in enumerate(LAYERS) for name in names}

@@ -8,6 +8,7 @@ import typer
 
 from .. import __version__
 from . import db as _db
+from . import episode as _episode
 from . import experiments as _ex
 from . import policy as _policy
 from . import power as _power
@@ -17,6 +18,7 @@ from . import sql as _sql
 from . import study as _study
 from . import workcells as _workcells
 from .common import APP, AppOptions, DbOption, QuietOption
+from .helptext import TwotermGroup
 
 app = typer.Typer(
     name="twoterm",
@@ -24,6 +26,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    cls=TwotermGroup,
 )
 for _name in ("reach", "occupancy", "frontier", "fallback", "noise"):
     app.command(_name)(getattr(_ex, _name))
@@ -35,6 +38,7 @@ app.add_typer(_db.app, name="db")
 app.add_typer(_policy.app, name="policy")
 app.command("sql")(_sql.sql)
 app.command("render")(_render.render)
+app.command("episode")(_episode.episode)
 
 
 def _version(value: bool) -> None:
