@@ -106,3 +106,33 @@ def test_shared_and_no_share_commands_store_the_same_rows(tmp_path):
         got[share] = rows(db)
     assert got[True][0] == got[False][0]
     assert got[True][1] > 0 and got[False][1] == 0  # sharing inherited steps; from scratch inherited none
+
+
+def test_a_refused_fork_falls_back_to_the_same_records_from_scratch(monkeypatch):
+    """The kernel refusing a branch process (ENOMEM once killed a whole study) costs time, never records."""
+    import errno
+    import os
+
+    from twoterm_cli import sharing
+    from twoterm_cli.executor import SeedTask, WorkerState
+
+    from dataclasses import replace
+
+    arms = tuple(replace(ARMS[k], max_steps=220, backend="lean") for k in ("none", "hold"))
+    state = WorkerState()
+    want = {a.config_hash: r.record for a, r in state.run(SeedTask(0, arms, share=False))}
+    tries = []
+
+    def refuse():
+        tries.append(1)
+        raise OSError(errno.ENOMEM, "Cannot allocate memory")
+
+    monkeypatch.setattr(sharing.os, "fork", refuse)
+    monkeypatch.setattr(sharing, "FORK_PAUSE_S", 0.0)
+    got = {a.config_hash: r for a, r in state.run(SeedTask(0, arms, share=True))}
+    assert len(tries) == sharing.FORK_TRIES  # retried, then gave up sharing for this seed
+    assert got[arms[1].config_hash].record.rejected.any()  # the filtered arm did need a branch
+    for h, rec in want.items():
+        _same(got[h].record, rec, h)
+        assert got[h].record.inherited_steps == 0
+    assert os.fork is refuse

@@ -71,7 +71,7 @@ class WorkerState:
         """Return each arm's episode at the task's seed."""
         from .policies.registry import make_policy
         from .build import make_filter, make_noise, make_occupancy
-        from .sharing import ArmRun, can_share, run_shared
+        from .sharing import ArmRun, BranchFailed, can_share, run_shared
         from .workcells.env import Workcell
         from .workcells.spec import WorkcellSpec, load
 
@@ -89,8 +89,11 @@ class WorkerState:
         wc, instruction = self.workcells[wkey], opts.get("instruction")
         if task.share and len(task.arms) > 1 and can_share(policy):
             runs = [ArmRun(a.config_hash, make_filter(a), make_noise(a), make_occupancy(a)) for a in task.arms]
-            shared = run_shared(wc, policy, task.seed, runs, instruction=instruction, max_steps=arm.max_steps)
-            return [(a, shared[a.config_hash]) for a in task.arms]
+            try:
+                shared = run_shared(wc, policy, task.seed, runs, instruction=instruction, max_steps=arm.max_steps)
+                return [(a, shared[a.config_hash]) for a in task.arms]
+            except BranchFailed:
+                pass  # no branch process (the kernel refused a fork, or one died): the same records from scratch
         return [(a, run_episode(wc, policy, task.seed, make_filter(a), make_noise(a), instruction=instruction,
                                 max_steps=a.max_steps, occupancy=make_occupancy(a))) for a in task.arms]
 

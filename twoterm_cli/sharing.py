@@ -46,7 +46,29 @@ from .workcells.env import SimulationError, Workcell
 
 
 class BranchFailed(RuntimeError):
-    """A branch process died before handing back its episode."""
+    """A branch process could not be started, or died before handing back its episode.
+
+    The caller runs the seed's arms from scratch instead: sharing is only a
+    faster way to the same records, so giving it up changes nothing but time.
+    """
+
+
+#: Tries and first pause (s, doubled each time) for a fork the kernel refuses
+#: for the moment (EAGAIN, ENOMEM: another process's peak, a process limit).
+FORK_TRIES, FORK_PAUSE_S = 4, 0.25
+
+
+def _fork() -> int:
+    pause = FORK_PAUSE_S
+    for attempt in range(FORK_TRIES):
+        try:
+            return os.fork()
+        except OSError as exc:
+            if attempt == FORK_TRIES - 1:
+                raise BranchFailed(f"cannot start a branch process: {exc}") from exc
+            time.sleep(pause)
+            pause *= 2
+    raise AssertionError("unreachable")
 
 
 @dataclass(frozen=True)
@@ -136,7 +158,12 @@ def _branch(workcell, policy, obs, action, trunk: StepLog, slack_col: np.ndarray
     """Continue arm ``r`` from the trunk's state at step ``t`` (where it first rejected) in a forked child."""
     M = trunk.true.shape[1]
     read_fd, write_fd = os.pipe()
-    pid = os.fork()
+    try:
+        pid = _fork()
+    except BranchFailed:
+        os.close(read_fd)
+        os.close(write_fd)
+        raise
     if pid == 0:  # the child: finish the arm's episode, hand it back, never return
         try:
             os.close(read_fd)
