@@ -210,3 +210,17 @@ def load_arms(store: Store, workcell: str | None = None, policy: str | None = No
             arms[a].activations[(p, m)] = arms[a].activations.get((p, m), 0) + int(n)
             arms[a].activation_seeds.setdefault(seed, {})[(p, m)] = int(n)
     return list(arms.values())
+
+
+def noise_operating_points(arms: list[ArmData]) -> dict[tuple, list[ArmData]]:
+    """Return the filtered arms by operating point (predicate, margin, floor, fallback), keeping points with a biased arm.
+
+    The sensing-error table and figure both compare, at one operating point,
+    the exact-geometry arm with its biased ones.
+    """
+    ops: dict[tuple, list[ArmData]] = {}
+    for a in arms:
+        c = a.config
+        if c.filtered:
+            ops.setdefault((c.predicate, c.margin_m, c.floor_m, c.fallback), []).append(a)
+    return {k: v for k, v in ops.items() if any(a.config.noise_kind != "none" for a in v)}

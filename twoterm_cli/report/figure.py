@@ -15,7 +15,7 @@ from pathlib import Path
 
 from ..filter.registry import label as kind_label
 from ..stats import wilson
-from .data import ArmData
+from .data import ArmData, noise_operating_points
 from .styles import UNFILTERED, fallback_style, predicate_style
 from .tables import fallback_label, mm
 
@@ -299,12 +299,7 @@ def noise_figure(title: str, arms: list[ArmData], allowance_m: float):
     """Return hazard against the standing bias's sigma, one line per bias kind and operating point."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7.2, 3.8))
-    ops: dict[tuple, list[ArmData]] = defaultdict(list)
-    for a in arms:
-        c = a.config
-        if c.filtered:
-            ops[(c.predicate, c.margin_m, c.floor_m, c.fallback)].append(a)
-    ops = {k: v for k, v in ops.items() if any(a.config.noise_kind != "none" for a in v)}
+    ops = noise_operating_points(arms)
     base = next((a for a in arms if not a.config.filtered), None)
     top = 0.0
     for (p, m, f, fb), v in sorted(ops.items(), key=lambda kv: str(kv[0])):

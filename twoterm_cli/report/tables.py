@@ -20,7 +20,7 @@ from ..filter.registry import FALLBACKS, label, occupancy_predicates
 from .compare import MDD_NOTE, cells, compare, outcome, pct, power_note, pp, pval, record
 from ..policies.registry import label as policy_label
 from ..workcells.spec import WorkcellError, WorkcellSpec, load
-from .data import ArmData
+from .data import ArmData, noise_operating_points
 
 #: The paper scores the carried-objects comparison at a 10 mm allowance.
 CARRIED_ALLOWANCE_M = 0.010
@@ -326,12 +326,7 @@ def noise_tables(arms: list[ArmData], allowance_m: float) -> list[TableData]:
         if not any(a.config.noise_kind != "none" for a in group):
             continue
         base = _base(group)
-        ops: dict[tuple, list[ArmData]] = defaultdict(list)
-        for a in group:
-            c = a.config
-            if c.filtered:
-                ops[(c.predicate, c.margin_m, c.floor_m, c.fallback)].append(a)
-        ops = {k: v for k, v in ops.items() if any(a.config.noise_kind != "none" for a in v)}
+        ops = noise_operating_points(group)
         members = [a for v in ops.values() for a in v] + ([base] if base else [])
         seeds = _matched(members)
         r = {a.id: a for a in _restrict(members, seeds)}
