@@ -19,7 +19,7 @@ earlier ones stored; ``$ echo $?`` prints the previous command's exit code.
 Fast and slow examples of a file use different databases, so running only
 the fast ones gives the same output. Unmarked blocks are illustrations and
 are left alone. Output is normalised: trailing spaces dropped, the scratch
-directory's path replaced by ``.``.
+directory's path replaced by ``.``, the installed package's by ``<twoterm_cli>``.
 """
 
 from __future__ import annotations
@@ -103,6 +103,11 @@ class Runner:
 
 
 def _normalise(text: str, workdir: Path) -> list[str]:
+    import twoterm_cli
+
+    # Where the package is installed differs between an editable checkout and site-packages.
+    package = str(Path(twoterm_cli.__file__).resolve().parent)
+    text = text.replace(package, "<twoterm_cli>")
     text = text.replace(str(workdir) + "/", "").replace(str(workdir), ".")
     lines = [ln.rstrip() for ln in text.splitlines()]
     while lines and not lines[-1]:
