@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from typing import Annotated
+from typing import Annotated, Optional
 
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -24,7 +24,8 @@ def train(
     seed: Annotated[int, typer.Option("--seed", help="Training seed (initial weights, minibatch order).")] = 0,
     hidden: Annotated[str, typer.Option("--hidden", metavar="W,W", help="Hidden layer widths.")] = "256,256",
     chunk: Annotated[int, typer.Option("--chunk", help="Actions predicted per step (the first is executed; the gripper follows their majority).")] = 10,
-    workers: Annotated[int, typer.Option("--workers", help="Processes collecting demos (training is one thread).")] = 1,
+    workers: Annotated[Optional[int], typer.Option("--workers", "-j", metavar="N", show_default="all cores",
+                                                   help="Processes collecting demos (training is one thread); the checkpoint is the same for any count.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", metavar="", help="No progress display.")] = False,
 ) -> None:
     """Collect scripted demos, train the BC network with torch on the CPU, write a frozen checkpoint.
@@ -38,6 +39,10 @@ def train(
         widths = tuple(int(w) for w in hidden.split(","))
     except ValueError:
         raise TrainingError(f"--hidden must be comma-separated integers, got {hidden!r}") from None
+    if workers is None:
+        from ..executor import default_workers
+
+        workers = default_workers()
     if not 1 <= workers <= 64:
         raise TrainingError(f"--workers must be an integer from 1 to 64, got {workers}")
     cfg = TrainConfig(workcell=workcell, demos=demos, epochs=epochs, seed=seed, hidden=widths, chunk=chunk)
