@@ -8,4 +8,6 @@ __version__ = "0.1.0"
 # needs a display; offscreen rendering (twoterm render, Gymnasium's render())
 # needs egl or osmesa. robosuite_env sets the same default, but the geometry
 # provider imports MuJoCo first, so the default is set here, before any of it.
-_os.environ.setdefault("MUJOCO_GL", "egl")
+# MuJoCo accepts egl only on Linux (elsewhere it raises at import), so only there.
+if __import__("sys").platform.startswith("linux"):
+    _os.environ.setdefault("MUJOCO_GL", "egl")

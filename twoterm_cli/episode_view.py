@@ -15,6 +15,7 @@ from sqlalchemy import select
 
 from .arms import ArmConfig
 from .errors import InputError
+from .report.styles import fallback_style
 from .store import Arm, Episode, Step, StepClearance, Store
 
 
@@ -111,8 +112,6 @@ def summary(tr: EpisodeTrace, allowance_m: float) -> dict:
 
 
 #: Marker per fallback in the clearance plot (the same across every plot).
-FALLBACK_MARKERS = {"hold": ("s", "#d62728"), "retreat": ("^", "#1f77b4"), "sampled_search": ("D", "#2ca02c"),
-                    "barrier_projection": ("v", "#9467bd")}
 _TERMINAL_COLOURS = ("#d62728", "#303030")  # busbar 0 red, busbar 1 black, as the built model
 
 
@@ -150,7 +149,8 @@ def plot_traces(traces: list[EpisodeTrace], path: str | Path, allowance_m: float
             rej = np.flatnonzero(tr.rejected)
             for fb in sorted({tr.fallback[i] or "?" for i in rej}):
                 idx = [i for i in rej if (tr.fallback[i] or "?") == fb]
-                marker, colour = FALLBACK_MARKERS.get(fb, ("o", "#ff7f0e"))
+                style = fallback_style(fb)  # the same marker and colour as in every report figure
+                marker, colour = style.marker, style.color
                 y = lo - 4 - 4 * k
                 ax.plot(idx, [y] * len(idx), marker, color=colour, ms=3.5, ls="none", alpha=alpha,
                         label=f"intervention: {fb}{who}")

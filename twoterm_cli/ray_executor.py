@@ -154,7 +154,10 @@ class RayExecutor:
         index = {id(t): i for i, t in enumerate(order)}
         pending: dict = {}  # object ref -> (actor, task)
         try:
-            self.actors = [self._new_actor() for _ in range(min(self.workers, len(queue)))]
+            # An actor takes a whole CPU; more actors than the session has CPUs would never be
+            # scheduled and the tasks queued on them would wait forever.
+            cpus = int(self.ray.cluster_resources().get("CPU", 0)) or self.workers
+            self.actors = [self._new_actor() for _ in range(max(1, min(self.workers, len(queue), cpus)))]
             load = self.load = {a: 0 for a in self.actors}
 
             def fill() -> None:

@@ -215,6 +215,7 @@ def train(demos: Demos, cfg: TrainConfig, progress: Callable[[int, int, float], 
         raise TrainingError("training needs torch: pip install torch==2.13.0 (CPU) then pip install 'twoterm[learn]'") from None
 
     torch.manual_seed(cfg.seed)
+    deterministic = torch.are_deterministic_algorithms_enabled()
     torch.use_deterministic_algorithms(True)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -257,6 +258,7 @@ def train(demos: Demos, cfg: TrainConfig, progress: Callable[[int, int, float], 
         version = torch.__version__
     finally:
         torch.set_num_threads(threads)
+        torch.use_deterministic_algorithms(deterministic)
     constant = [int(i) for i in np.flatnonzero(demos.act.std(axis=0) <= 1e-8)]
     meta = {
         "kind": KIND, "format_version": FORMAT_VERSION, "features": list(FEATURES), "action_dim": ACTION_DIM,

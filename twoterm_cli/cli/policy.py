@@ -42,7 +42,7 @@ def train(
     if workers is None:
         from ..executor import default_workers
 
-        workers = default_workers()
+        workers = min(default_workers(), 64)
     if not 1 <= workers <= 64:
         raise TrainingError(f"--workers must be an integer from 1 to 64, got {workers}")
     cfg = TrainConfig(workcell=workcell, demos=demos, epochs=epochs, seed=seed, hidden=widths, chunk=chunk)

@@ -27,8 +27,13 @@ def make_arm_env(arm, allowance_m: float = 0.020, **env_options):
     gives the episode the store holds for (arm, s).
     """
     from ..build import make_filter, make_noise
+    from ..errors import InputError
+    from ..policies.registry import needs_image
     from ..workcells.spec import WorkcellSpec, load
 
+    if needs_image(arm.policy):
+        # Its episodes render the camera and settle before the first action; this environment does neither.
+        raise InputError(f"make_arm_env: arm of image policy {arm.policy!r} is not reproduced by the state-only environment")
     spec = WorkcellSpec.from_data(arm.workcell_spec) if arm.workcell_spec else load(arm.workcell)
     env = WorkcellEnv(spec, max_steps=arm.max_steps, backend=arm.backend, noise=make_noise(arm), **env_options)
     flt = make_filter(arm)

@@ -189,9 +189,11 @@ def check_match(stored: StoredEpisode, rec: EpisodeRecord) -> None:
     for name, a, b in (("payload position", rec.payload_pos, stored.payload_pos),
                        ("true clearance", rec.true_clearance, stored.true_clearance)):
         err = np.abs(a - b).reshape(n, -1).max(axis=1) if n else np.zeros(0)
+        err[np.isnan(a).reshape(n, -1).any(axis=1) != np.isnan(b).reshape(n, -1).any(axis=1)] = np.inf
         if (err > MATCH_TOL_M).any():
             t = int(np.argmax(err > MATCH_TOL_M))
-            raise RenderMismatch(f"{where}: {name} differs by {err[t] * 1000:.3g} mm at step {t}{hint}")
+            by = "is missing on one side" if np.isinf(err[t]) else f"differs by {err[t] * 1000:.3g} mm"
+            raise RenderMismatch(f"{where}: {name} {by} at step {t}{hint}")
 
 
 def render_arm(store: Store, ref: str, seed: int, width: int = 320, height: int = 240) -> tuple[StoredEpisode, Rendered]:
