@@ -224,3 +224,16 @@ def noise_operating_points(arms: list[ArmData]) -> dict[tuple, list[ArmData]]:
         if c.filtered:
             ops.setdefault((c.predicate, c.margin_m, c.floor_m, c.fallback), []).append(a)
     return {k: v for k, v in ops.items() if any(a.config.noise_kind != "none" for a in v)}
+
+
+def pooled_activations(arms: list[ArmData]) -> tuple[int, dict[tuple[str, float], int], list[float]]:
+    """Return the control steps, active steps per (predicate, margin) and the margins, pooled over arms with activations.
+
+    The occupancy table and figure both pool the offline activations this way.
+    """
+    arms = [a for a in arms if a.activations]
+    totals: dict[tuple[str, float], int] = {}
+    for a in arms:
+        for k, n in a.activations.items():
+            totals[k] = totals.get(k, 0) + n
+    return sum(a.total_steps() for a in arms), totals, sorted({m for _, m in totals})

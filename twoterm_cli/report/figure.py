@@ -15,7 +15,7 @@ from pathlib import Path
 
 from ..filter.registry import label as kind_label
 from ..stats import wilson
-from .data import ArmData, noise_operating_points
+from .data import ArmData, noise_operating_points, pooled_activations
 from .styles import UNFILTERED, fallback_style, predicate_style
 from .tables import fallback_label, mm
 
@@ -342,13 +342,7 @@ def occupancy_figure(arms: list[ArmData]):
     from ..filter.registry import occupancy_predicates
 
     plt = _plt()
-    arms = [a for a in arms if a.activations]
-    steps = sum(a.total_steps() for a in arms)
-    totals: dict[tuple[str, float], int] = defaultdict(int)
-    for a in arms:
-        for k, n in a.activations.items():
-            totals[k] += n
-    margins = sorted({m for _, m in totals})
+    steps, totals, margins = pooled_activations(arms)
     fig, ax = plt.subplots(figsize=(7.2, 3.8))
     for p in occupancy_predicates():
         if not any((p, m) in totals for m in margins):

@@ -20,7 +20,7 @@ from ..filter.registry import FALLBACKS, label, occupancy_predicates
 from .compare import MDD_NOTE, cells, compare, outcome, pct, power_note, pp, pval, record
 from ..policies.registry import label as policy_label
 from ..workcells.spec import WorkcellError, WorkcellSpec, load
-from .data import ArmData, noise_operating_points
+from .data import ArmData, noise_operating_points, pooled_activations
 
 #: The paper scores the carried-objects comparison at a 10 mm allowance.
 CARRIED_ALLOWANCE_M = 0.010
@@ -364,12 +364,7 @@ def occupancy_table(arms: list[ArmData], allowance_m: float = 0.020) -> TableDat
     arms = [a for a in arms if a.activations]
     if not arms:
         return None
-    steps = sum(a.total_steps() for a in arms)
-    totals: dict[tuple[str, float], int] = defaultdict(int)
-    for a in arms:
-        for k, n in a.activations.items():
-            totals[k] += n
-    margins = sorted({m for _, m in totals})
+    steps, totals, margins = pooled_activations(arms)
     cols = ["Predicate"] + [f"{mm(m)} mm: active" for m in margins] + [f"{mm(m)} mm: excess pp" for m in margins]
     wcs = sorted({a.config.workcell for a in arms})
     pols = sorted({a.config.policy for a in arms})
