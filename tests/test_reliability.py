@@ -28,6 +28,7 @@ from twoterm_cli.experiments import ExperimentError, Settings, frontier
 from twoterm_cli.store import open_store
 from twoterm_cli.store.engine import head_revision
 
+from _procs import child_env as _env, race as _race
 from _synthetic import synthetic_record
 
 HERE = Path(__file__).parent
@@ -70,8 +71,6 @@ def _side_files(path: Path) -> list[str]:
     return sorted(p.name for p in path.parent.iterdir() if p.name.startswith(path.name) and p.name != path.name)
 
 
-def _env():
-    return dict(os.environ, PYTHONPATH=str(HERE) + os.pathsep + os.environ.get("PYTHONPATH", ""))
 
 
 def _synthetic_db(path: Path, workcell: str = "frontier_bench", episodes: int = 4, steps: int = 50) -> Path:
@@ -145,18 +144,6 @@ def _check_whole(db) -> int:
     return len(rows)
 
 
-def _race(tmp_path, n, *args):
-    """Start n racer processes, let them all go at once, return their stdout lines."""
-    go = tmp_path / f"go-{time.monotonic_ns()}"
-    procs = [subprocess.Popen([sys.executable, str(HERE / "_racer.py"), args[0], str(args[1]), str(go), *map(str, args[2:])],
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env()) for _ in range(n)]
-    for p in procs:
-        assert p.stdout.readline().strip() == "ready", p.stderr.read()
-    go.touch()
-    results = [p.communicate(timeout=180) for p in procs]
-    for p, (o, e) in zip(procs, results):
-        assert p.returncode == 0, [e for _, e in results]
-    return [o.split("\n") for o, _ in results]
 
 
 # -- 2. concurrency and dead parents ----------------------------------------------

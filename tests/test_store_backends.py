@@ -26,14 +26,13 @@ from twoterm_cli.store import SchemaOutdated, StoreError, open_store
 from twoterm_cli.store.engine import current_revision, database_url, head_revision, open_engine, upgrade
 from twoterm_cli.store.readonly import QueryTimeout, ReadOnlyViolation, query
 
+from _procs import child_env as _env, race as _race
 from _synthetic import synthetic_record
 
 HERE = Path(__file__).parent
 ARM = ArmConfig(workcell="frontier_bench", policy="scripted", predicate="conjunctive", margin_m=0.02, fallback="retreat")
 
 
-def _env():
-    return dict(os.environ, PYTHONPATH=str(HERE) + os.pathsep + os.environ.get("PYTHONPATH", ""))
 
 
 def _scalar(db, sql):
@@ -169,17 +168,6 @@ def test_round_trip_and_conflict_skip(db_url):
     store.engine.dispose()
 
 
-def _race(tmp_path, n, *args):
-    go = tmp_path / f"go-{time.monotonic_ns()}"
-    procs = [subprocess.Popen([sys.executable, str(HERE / "_racer.py"), args[0], str(args[1]), str(go), *map(str, args[2:])],
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env()) for _ in range(n)]
-    for p in procs:
-        assert p.stdout.readline().strip() == "ready", p.stderr.read()
-    go.touch()
-    results = [p.communicate(timeout=180) for p in procs]
-    for p in procs:
-        assert p.returncode == 0, [e for _, e in results]
-    return [o.split("\n") for o, _ in results]
 
 
 # The concurrency and crash tests run on PostgreSQL here; their SQLite twins are
