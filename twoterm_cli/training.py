@@ -119,6 +119,12 @@ def demo_episode(workcell, policy, seed: int) -> tuple[bool, np.ndarray, np.ndar
 _WORKER: dict = {}
 
 
+def _close_workers() -> None:
+    for wc in _WORKER.values():
+        wc.close()
+    _WORKER.clear()
+
+
 def _demo_chunk(args) -> list[tuple[int, bool, np.ndarray, np.ndarray]]:
     spec_data, seeds = args
     from threadpoolctl import threadpool_limits
@@ -130,7 +136,7 @@ def _demo_chunk(args) -> list[tuple[int, bool, np.ndarray, np.ndarray]]:
     threadpool_limits(1)
     key = json.dumps(spec_data, sort_keys=True)
     if key not in _WORKER:
-        _WORKER.clear()
+        _close_workers()
         _WORKER[key] = Workcell(WorkcellSpec.from_data(spec_data), backend="lean")
     wc, out = _WORKER[key], []
     for s in seeds:
@@ -171,7 +177,7 @@ def collect_demos(spec, n: int, seed_start: int = DEMO_SEED_START, workers: int 
         with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
             for batch in pool.map(_demo_chunk, [(data, c) for c in chunks]):
                 take(batch)
-        _WORKER.clear()
+    _close_workers()  # the serial path built its simulator in this process
     kept = [s for s in seeds if results[s][0]]
     if not kept:
         raise TrainingError(f"none of the {n} scripted demos on {spec.name!r} succeeded: nothing to learn from")
