@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sqlalchemy import select
+from sqlalchemy import event, select
 
 from twoterm_cli.arms import ArmConfig
 from twoterm_cli.store import Episode, SchemaOutdated, SchemaUnknown, Step, StepClearance, StoreError, open_store
@@ -86,6 +86,39 @@ def test_error_episode_is_retried(tmp_path):
     assert store.done_seeds(arm) == set()
     assert store.record(run, arm, synthetic_record(3))
     assert store.done_seeds(arm) == {3} and _check_whole(tmp_path / "t.db") == 1
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_during_a_write_lands_after_it(tmp_path, signum):
+    # Ctrl-C inside SQLAlchemy's transaction once left a connection holding
+    # SQLite's write lock, so the run could not be marked interrupted (a CI
+    # failure). The signal must wait for the transaction, then arrive.
+    store = open_store(tmp_path / "s.db")
+    run, arm = store.start_run("x", []), store.arm_id(ARM)
+    sent = []
+
+    def signal_mid_write(*_):
+        if not sent:
+            sent.append(signum)
+            os.kill(os.getpid(), signum)
+
+    def on_term(*_):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, on_term)
+    event.listen(store.engine, "before_cursor_execute", signal_mid_write)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            store.record(run, arm, synthetic_record(1))
+    finally:
+        event.remove(store.engine, "before_cursor_execute", signal_mid_write)
+        signal.signal(signal.SIGTERM, previous)
+    assert sent == [signum]
+    assert store.engine.pool.checkedout() == 0
+    assert store.done_seeds(arm) == {1} and _check_whole(tmp_path / "s.db") == 1  # the episode went in whole
+    store.finish_run(run, "interrupted")  # no lock left behind
+    assert sqlite3.connect(tmp_path / "s.db").execute("SELECT status FROM runs").fetchall() == [("interrupted",)]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 def test_sigkill_mid_episode_leaves_no_partial_episode_and_resume_completes(tmp_path):

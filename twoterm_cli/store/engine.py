@@ -28,6 +28,7 @@ from sqlalchemy.pool import NullPool
 
 from .._resources import migrations_dir
 from ..errors import StoreError
+from .interrupts import interrupts_held
 
 DEFAULT_DB = "twoterm.db"
 #: Tables that make a database twoterm's (with or without an Alembic stamp).
@@ -265,7 +266,8 @@ def write_transaction(engine: Engine, what: str = "database", schema: bool = Fal
     The lock is a transaction-level one: it goes with the commit or rollback,
     also when the process dies.
     """
-    with wrap_db_errors(what), engine.begin() as conn:
+    # Ctrl-C held off for the transaction: see store/interrupts.py.
+    with interrupts_held(), wrap_db_errors(what), engine.begin() as conn:
         if engine.dialect.name == "sqlite":
             conn.exec_driver_sql("BEGIN IMMEDIATE")
         elif schema and engine.dialect.name == "postgresql":

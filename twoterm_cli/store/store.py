@@ -19,6 +19,7 @@ from .. import __version__
 from ..arms import ArmConfig
 from ..errors import StoreError
 from .engine import database_url, display_url, open_engine, wrap_db_errors, write_transaction
+from .interrupts import interrupts_held
 from .models import Arm, Episode, PredicateActivation, Run, Step, StepClearance
 from ..records import EpisodeRecord
 
@@ -49,16 +50,17 @@ class Store:
 
         A locked, full, read-only or corrupt database raises StoreError.
         """
-        s = Session(self.engine, expire_on_commit=False)
-        try:
-            with wrap_db_errors(self.display_url):
-                yield s
-                s.commit()
-        except BaseException:
-            s.rollback()
-            raise
-        finally:
-            s.close()
+        with interrupts_held():  # see store/interrupts.py: Ctrl-C must not cut a transaction in half
+            s = Session(self.engine, expire_on_commit=False)
+            try:
+                with wrap_db_errors(self.display_url):
+                    yield s
+                    s.commit()
+            except BaseException:
+                s.rollback()
+                raise
+            finally:
+                s.close()
 
     # -- runs -----------------------------------------------------------------
     def start_run(self, command: str, argv: list[str]) -> int:
