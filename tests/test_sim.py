@@ -68,6 +68,44 @@ def test_clearance_equals_analytic_box_distance(frontier):
                                    box_distance(p[None], half, mid, np.zeros(3))[0], atol=2e-4)
 
 
+@pytest.mark.parametrize("name", ["frontier_bench", "multi_module", "carried_cereal"])
+def test_compiled_queries_equal_the_python_loops_bit_for_bit(name):
+    # The compiled loops call the same mj_geomDistance on the same scratch data
+    # in the same order; every answer must be the same double, along a real
+    # trajectory, for every query kind, touching and apart, one payload geom or several.
+    from twoterm_cli import geometry
+
+    if geometry._query_c is None:
+        pytest.skip("MuJoCo's shared library is not next to the bindings on this platform")
+    wc = Workcell(load(name))
+    try:
+        obs = wc.reset(3, episode_rng(3, 1))
+        policy = make_policy(wc.spec.policy)
+        policy.reset(3, wc.spec.instruction)
+        g, rng = wc.geometry, np.random.default_rng(11)
+        assert g.compiled
+        kinds, touching = ["terminals", "contact", *g.regions], 0
+        for _ in range(40):
+            obs = wc.step(np.asarray(policy.act(obs), dtype=float))
+            offsets = rng.normal(scale=0.04, size=(8, 3))
+            # and one onto a terminal: a penetrating pose, the distance's contact branch.
+            offsets[0] = wc.sim.data._data.geom_xpos[g.terminals[0, 0]] - g._base_xpos[0]
+            for kind in kinds:
+                g.compiled = False
+                ref = g.clearances(kind, offsets)
+                g.compiled = True
+                got = g.clearances(kind, offsets)
+                assert got.dtype == ref.dtype and np.array_equal(got, ref), kind
+                touching += int(np.sum(ref <= 0.0)) if kind != "contact" else int(ref.sum())
+            g.compiled = False
+            ref = g.true_terminal_clearances()
+            g.compiled = True
+            assert np.array_equal(g.true_terminal_clearances(), ref)
+        assert touching > 0  # the contact branch of the distance was exercised too
+    finally:
+        wc.close()
+
+
 def test_forecast_equals_moving_the_payload(frontier):
     wc = frontier
     wc.reset(1, episode_rng(1, 1))

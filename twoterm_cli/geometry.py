@@ -9,8 +9,18 @@ live simulation is never disturbed. It imports MuJoCo only, not robosuite.
 
 from __future__ import annotations
 
+import ctypes
+import glob
+import os
+
 import mujoco
+import numba
 import numpy as np
+from llvmlite import binding as llvm
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from .filter.geometry import CONTACT, TERMINALS
 
@@ -50,6 +60,101 @@ def _geom_distance(m: mujoco.MjModel, d: mujoco.MjData, g1: int, g2: int, distma
     return 0.5 * (lo + hi)
 
 
+def _c_geom_distance():
+    """Return ``mj_geomDistance`` from the MuJoCo library the bindings loaded, or None.
+
+    A filtered step asks for hundreds of geom distances; through the Python
+    bindings each costs about 1.4 us of call overhead against about 0.5 us of
+    MuJoCo's own work, and the Python loops around them cost more again. The
+    same C function called from compiled loops gives the same numbers (it is
+    the same code on the same MjData), about ten times faster.
+    """
+    if ctypes.sizeof(ctypes.c_void_p) != 8:
+        return None
+    here = os.path.dirname(mujoco.__file__)
+    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll"):
+        for path in sorted(glob.glob(os.path.join(here, pattern))):
+            try:
+                return ctypes.CDLL(path).mj_geomDistance
+            except (OSError, AttributeError):
+                continue
+    return None
+
+
+_MJ_GEOM_DISTANCE = _c_geom_distance()
+#: The name compiled code calls mj_geomDistance by. Calling it by a symbol (not
+#: a ctypes object, whose address numba would bake in) lets numba cache the
+#: compiled loops on disk, so a new process does not compile them again.
+_SYMBOL = "twoterm_mj_geomDistance"
+
+if _MJ_GEOM_DISTANCE is not None:
+    llvm.add_symbol(_SYMBOL, ctypes.cast(_MJ_GEOM_DISTANCE, ctypes.c_void_p).value)
+
+    @intrinsic
+    def _mj_geom_distance(typingctx, m, d, g1, g2, distmax):
+        # mjtNum mj_geomDistance(const mjModel*, const mjData*, int, int, mjtNum distmax, mjtNum fromto[6]);
+        # the two structs as their addresses, fromto NULL.
+        sig = types.float64(m, d, g1, g2, distmax)
+
+        def codegen(context, builder, signature, args):
+            i64, i32 = ir.IntType(64), ir.IntType(32)
+            fnty = ir.FunctionType(ir.DoubleType(), [i64, i64, i32, i32, ir.DoubleType(), i64])
+            fn = cgutils.get_or_insert_function(builder.module, fnty, _SYMBOL)
+            to = (types.int64, types.int64, types.int32, types.int32, types.float64)
+            vals = [context.cast(builder, v, t, u) for v, t, u in zip(args, signature.args, to)]
+            return builder.call(fn, [*vals, ir.Constant(i64, 0)])
+
+        return sig, codegen
+
+    @numba.njit(cache=True)
+    def _geom_distance_c(m: int, d: int, g1: int, g2: int, distmax: float) -> float:
+        # _geom_distance, statement for statement (same calls, same arithmetic, same order).
+        r = _mj_geom_distance(m, d, g1, g2, distmax)
+        if r > 0.0:
+            return r
+        if _mj_geom_distance(m, d, g1, g2, _VERIFY_M) < _VERIFY_M:
+            return r
+        lo, hi = _VERIFY_M, distmax
+        for _ in range(16):
+            mid = 0.5 * (lo + hi)
+            v = _mj_geom_distance(m, d, g1, g2, mid)
+            if v >= mid:
+                lo = mid
+            elif v > 0.0:
+                return v
+            else:
+                hi = mid
+        return 0.5 * (lo + hi)
+
+    @numba.njit(cache=True)
+    def _min_distances_c(m: int, d: int, payload: np.ndarray, targets: np.ndarray, distmax: float, out: np.ndarray) -> None:
+        # MujocoGeometry._distance for each target into ``out``.
+        for i in range(targets.shape[0]):
+            best = _geom_distance_c(m, d, payload[0], targets[i], distmax)
+            for p in range(1, payload.shape[0]):
+                v = _geom_distance_c(m, d, payload[p], targets[i], distmax)
+                if v < best:  # min() keeps the first of equals
+                    best = v
+            out[i] = best
+
+    @numba.njit(cache=True)
+    def _query_c(m: int, d: int, geom_xpos: np.ndarray, payload: np.ndarray, base_xpos: np.ndarray,
+                 offsets: np.ndarray, targets: np.ndarray, distmax: float, out: np.ndarray) -> None:
+        # MujocoGeometry._query_py in compiled loops: ``geom_xpos`` is the scratch
+        # MjData's own array, so the C calls see each displaced pose as written.
+        P = payload.shape[0]
+        for k in range(offsets.shape[0]):
+            for p in range(P):
+                for j in range(3):
+                    geom_xpos[payload[p], j] = base_xpos[p, j] + offsets[k, j]
+            _min_distances_c(m, d, payload, targets, distmax, out[k])
+        for p in range(P):
+            for j in range(3):
+                geom_xpos[payload[p], j] = base_xpos[p, j]
+else:  # pragma: no cover - a platform without the shared library next to the bindings
+    _query_c = _min_distances_c = None
+
+
 class MujocoGeometry:
     """Clearances of a payload to terminals and regions in a MuJoCo model (the geometry-query protocol).
 
@@ -64,8 +169,10 @@ class MujocoGeometry:
     """
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, payload_geoms, terminals, regions: dict, obstacles,
-                 distmax: float = DISTMAX_M, point_radius: dict | None = None):
+                 distmax: float = DISTMAX_M, point_radius: dict | None = None, compiled: bool = True):
         self.model = model
+        #: Whether queries run in compiled loops (same numbers, several times faster); False: the Python loops.
+        self.compiled = bool(compiled) and _query_c is not None
         self.data = data
         self.payload = np.asarray(payload_geoms, dtype=int)
         self.terminals = np.asarray(terminals, dtype=int).reshape(-1, 2)
@@ -100,6 +207,17 @@ class MujocoGeometry:
         return min(_geom_distance(m, data, int(p), target, dm) for p in self.payload)
 
     def _query(self, offsets: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        if not self.compiled:
+            return self._query_py(offsets, targets)
+        offsets = np.ascontiguousarray(offsets, dtype=float).reshape(-1, 3)
+        out = np.empty((offsets.shape[0], targets.size))
+        s = self.scratch
+        _query_c(self.model._address, s._address, s.geom_xpos, self.payload, self._base_xpos, offsets,
+                 np.ascontiguousarray(targets.ravel()), self.distmax, out)
+        return out
+
+    def _query_py(self, offsets: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        # The reference the compiled query is tested against, and the path where it is unavailable.
         offsets = np.asarray(offsets, dtype=float).reshape(-1, 3)
         out = np.empty((offsets.shape[0], targets.size))
         s, flat = self.scratch, targets.ravel().tolist()
@@ -127,6 +245,10 @@ class MujocoGeometry:
     def true_terminal_clearances(self) -> np.ndarray:
         """Return (M, 2) signed clearances of the live payload to every terminal (metres)."""
         d = self.data
+        if self.compiled:
+            out = np.empty(self.terminals.size)
+            _min_distances_c(self.model._address, d._address, self.payload, self.terminals.ravel(), self.distmax, out)
+            return out.reshape(self.terminals.shape)
         return np.array([[self._distance(d, int(g)) for g in pair] for pair in self.terminals])
 
     def in_contact(self) -> bool:
