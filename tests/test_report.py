@@ -353,6 +353,27 @@ def test_occupancy_rates_show_one_step_in_thousands(tmp_path):
     assert (rec["active_steps"], rec["steps"]) == (1, 5000)
 
 
+def test_an_unfiltered_arm_and_its_occupancy_twin_are_shown_once(tmp_path):
+    # A study runs the occupancy experiment's unfiltered arm (offline counts) and a
+    # plain unfiltered arm on one bench: the same episodes. The reach and frontier
+    # tables show one row for them (the example report once listed each bench twice);
+    # the occupancy table still reads the counting arm.
+    db, store = _rich_db(tmp_path)
+    run = store.start_run("frontier", [])
+    plain = store.arm_id(ArmConfig("reach_bench", "scripted"))
+    filt = store.arm_id(ArmConfig("reach_bench", "scripted", "conjunctive", 0.02, None, "retreat"))
+    for seed in range(10):
+        store.record(run, plain, synthetic_record(seed, steps=500, tightest=0.03, success=True))
+        store.record(run, filt, synthetic_record(seed, steps=500, tightest=0.03, success=True, interventions=2))
+    tables = {t.key: t for t in build_report(load_arms(store), 0.020)}
+    assert [r[0] for r in tables["reach"].rows].count("reach_bench") == 1
+    assert [r[0] for r in tables["frontier_reach_bench_scripted"].rows].count("No filter") == 1
+    assert tables["occupancy"].rows
+    out = tmp_path / "rep"
+    assert CliRunner().invoke(app, ["report", "--db", str(db), "--out", str(out)]).exit_code == 0
+    assert (out / "reach.md").read_text().count("| reach_bench |") == 1
+
+
 def test_refined_margins_are_marked_in_tables_and_figure(tmp_path):
     _, store = _rich_db(tmp_path)
     arms = load_arms(store, workcell=WC)

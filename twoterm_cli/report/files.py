@@ -12,7 +12,7 @@ from .figure import (arms_dot_figure, clearance_figure, fallback_figure, frontie
                      occupancy_figure, off_frontier_arms, save, write_frontier)
 from .html import Figure, Section, render
 from .render import to_csv, to_latex, to_markdown
-from .tables import TableData, _condition, _group, _safe
+from .tables import TableData, _condition, _group, _safe, one_reference
 
 
 class ReportNotWritten(TwotermError):
@@ -88,6 +88,7 @@ def _figures_for(t: TableData, arms: list[ArmData], allowance_m: float, out_dir:
         written.extend(paths)
         figs.append(Figure(paths[0], f"{what}. {ctx}" if ctx else what))
 
+    every, arms = arms, one_reference(arms)  # occupancy needs its own unfiltered arm; the rest show one
     groups = _group(arms)
     if t.key == "reach":
         base = [a for a in arms if not a.config.filtered and a.n]
@@ -95,8 +96,8 @@ def _figures_for(t: TableData, arms: list[ArmData], allowance_m: float, out_dir:
             add(clearance_figure("Tightest simultaneous clearance, unfiltered policy", base, allowance_m), "clearance_reach",
                 "Tightest simultaneous clearance per episode of the unfiltered policy, one row per workcell")
     elif t.key == "occupancy":
-        if any(a.activations for a in arms):
-            add(occupancy_figure(arms), "occupancy_figure", "Activation of each predicate evaluated offline, per margin")
+        if any(a.activations for a in every):
+            add(occupancy_figure(every), "occupancy_figure", "Activation of each predicate evaluated offline, per margin")
     else:
         for (wc, pol), g in groups.items():
             g = [a for a in g if a.n]
@@ -146,7 +147,7 @@ def write_report(out_dir: Path, tables: list[TableData], arms: list[ArmData], al
                 files.append(path.name)
             figs = _figures_for(t, shown, allowance_m, out_dir, error_bars, written)
             sections.append(Section(t, figs, files + [f.png.name for f in figs]))
-        panels = frontier_panels(shown)
+        panels = frontier_panels(one_reference(shown))
         if panels:
             written += write_frontier({k: frontier_arms(v) for k, v in panels.items()}, allowance_m, out_dir, error_bars)
         index = out_dir / "index.html"

@@ -173,6 +173,26 @@ def _group(arms: list[ArmData]) -> dict[tuple[str, str], list[ArmData]]:
     return dict(g)
 
 
+def one_reference(arms: list[ArmData]) -> list[ArmData]:
+    """Return ``arms`` without unfiltered arms that another unfiltered arm duplicates.
+
+    Two unfiltered arms with one trunk (the same workcell content, policy,
+    step cap and backend) are the same episodes: the occupancy experiment's
+    arm only counts predicate activations offline beside a plain one. Tables
+    other than occupancy show one of them, the one with more episodes (the
+    plain one on a tie), in its first place.
+    """
+    best: dict[tuple, ArmData] = {}
+    for a in arms:
+        if not a.config.filtered:
+            k = a.config.trunk_key()
+            cur = best.get(k)
+            if cur is None or (a.n, "occupancy" not in a.config.extra) > (cur.n, "occupancy" not in cur.config.extra):
+                best[k] = a
+    keep = {id(a) for a in best.values()}
+    return [a for a in arms if a.config.filtered or id(a) in keep]
+
+
 def _base(arms: list[ArmData]) -> ArmData | None:
     return next((a for a in arms if not a.config.filtered), None)
 
@@ -472,10 +492,11 @@ def _frontier_title(cond: str, wc: str) -> str:
 
 def command_tables(command: str, arms: list[ArmData], allowance_m: float) -> list[TableData]:
     """Return the tables an experiment command prints at the end (the same numbers as the report)."""
+    every, arms = arms, one_reference(arms)
     if command == "reach":
         return [reach_table(arms, allowance_m)]
     if command == "occupancy":
-        t = occupancy_table(arms, allowance_m)
+        t = occupancy_table(every, allowance_m)
         return ([t] if t else []) + [reach_table(arms, allowance_m)]
     if command == "fallback":
         return fallback_tables(arms, allowance_m)
@@ -492,9 +513,10 @@ def build_report(arms: list[ArmData], allowance_m: float, carried_allowance_m: f
     the paper's 10 mm), every other table at ``allowance_m``.
     """
     tables: list[TableData] = []
+    every, arms = arms, one_reference(arms)
     if any(not a.config.filtered for a in arms):
         tables.append(reach_table(arms, allowance_m))
-    occ = occupancy_table(arms, allowance_m)
+    occ = occupancy_table(every, allowance_m)
     if occ:
         tables.append(occ)
     for (wc, pol), g in _group(arms).items():
