@@ -65,6 +65,35 @@ def test_lean_follows_robosuite_for_100_steps_on_8_seeds(cells):
         np.testing.assert_array_equal(lean["success"], ref["success"])
 
 
+def test_compiled_substeps_equal_the_python_loop_bit_for_bit():
+    # Substeps 1..24 of a control step run in one compiled loop calling MuJoCo's
+    # own functions; the Python loop is the reference: every state variable that
+    # decides the future (qpos, qvel, warm start, ctrl, time) must be the same
+    # double after every step, on a grasping episode and a multi-geom payload.
+    from twoterm_cli.workcells import lean
+
+    if lean._substeps is None:
+        pytest.skip("MuJoCo's shared library is not next to the bindings on this platform")
+    for name, steps in (("frontier_bench", 90), ("carried_cereal", 40)):
+        runs = []
+        for compiled in (False, True):
+            wc = Workcell(load(name), backend="lean")
+            try:
+                obs = wc.reset(2, episode_rng(2, 1))
+                assert wc.lean.compiled
+                wc.lean.compiled = compiled
+                pol = make_policy(wc.spec.policy)
+                pol.reset(2, wc.spec.instruction)
+                d, states = wc.sim.data._data, []
+                for _ in range(steps):
+                    obs = wc.step(np.asarray(pol.act(obs), dtype=float))
+                    states.append(np.concatenate([d.qpos, d.qvel, d.qacc_warmstart, d.ctrl, [d.time]]))
+                runs.append(np.array(states))
+            finally:
+                wc.close()
+        assert np.array_equal(runs[0], runs[1]), name
+
+
 def test_lean_reset_observation_equals_robosuite(cells):
     wc = cells["lean"]
     obs = wc.reset(3, episode_rng(3, 1))

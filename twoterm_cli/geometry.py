@@ -9,19 +9,11 @@ live simulation is never disturbed. It imports MuJoCo only, not robosuite.
 
 from __future__ import annotations
 
-import ctypes
-import glob
-import os
-
 import mujoco
 import numba
 import numpy as np
-from llvmlite import binding as llvm
-from llvmlite import ir
-from numba import types
-from numba.core import cgutils
-from numba.extending import intrinsic
 
+from . import mjc
 from .filter.geometry import CONTACT, TERMINALS
 
 #: Distance queries are clamped here (MuJoCo returns distmax beyond it). It is
@@ -60,64 +52,26 @@ def _geom_distance(m: mujoco.MjModel, d: mujoco.MjData, g1: int, g2: int, distma
     return 0.5 * (lo + hi)
 
 
-def _c_geom_distance():
-    """Return ``mj_geomDistance`` from the MuJoCo library the bindings loaded, or None.
-
-    A filtered step asks for hundreds of geom distances; through the Python
-    bindings each costs about 1.4 us of call overhead against about 0.5 us of
-    MuJoCo's own work, and the Python loops around them cost more again. The
-    same C function called from compiled loops gives the same numbers (it is
-    the same code on the same MjData), about ten times faster.
-    """
-    if ctypes.sizeof(ctypes.c_void_p) != 8:
-        return None
-    here = os.path.dirname(mujoco.__file__)
-    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll"):
-        for path in sorted(glob.glob(os.path.join(here, pattern))):
-            try:
-                return ctypes.CDLL(path).mj_geomDistance
-            except (OSError, AttributeError):
-                continue
-    return None
-
-
-_MJ_GEOM_DISTANCE = _c_geom_distance()
-#: The name compiled code calls mj_geomDistance by. Calling it by a symbol (not
-#: a ctypes object, whose address numba would bake in) lets numba cache the
-#: compiled loops on disk, so a new process does not compile them again.
-_SYMBOL = "twoterm_mj_geomDistance"
-
-if _MJ_GEOM_DISTANCE is not None:
-    llvm.add_symbol(_SYMBOL, ctypes.cast(_MJ_GEOM_DISTANCE, ctypes.c_void_p).value)
-
-    @intrinsic
-    def _mj_geom_distance(typingctx, m, d, g1, g2, distmax):
-        # mjtNum mj_geomDistance(const mjModel*, const mjData*, int, int, mjtNum distmax, mjtNum fromto[6]);
-        # the two structs as their addresses, fromto NULL.
-        sig = types.float64(m, d, g1, g2, distmax)
-
-        def codegen(context, builder, signature, args):
-            i64, i32 = ir.IntType(64), ir.IntType(32)
-            fnty = ir.FunctionType(ir.DoubleType(), [i64, i64, i32, i32, ir.DoubleType(), i64])
-            fn = cgutils.get_or_insert_function(builder.module, fnty, _SYMBOL)
-            to = (types.int64, types.int64, types.int32, types.int32, types.float64)
-            vals = [context.cast(builder, v, t, u) for v, t, u in zip(args, signature.args, to)]
-            return builder.call(fn, [*vals, ir.Constant(i64, 0)])
-
-        return sig, codegen
+# A filtered step asks for hundreds of geom distances; through the Python
+# bindings each costs about 1.4 us of call overhead against about 0.5 us of
+# MuJoCo's own work, and the Python loops around them cost more again. The
+# same C function called from compiled loops (twoterm_cli/mjc.py) gives the
+# same numbers, about ten times faster.
+if mjc.AVAILABLE:
+    _mj_geom_distance = mjc.geom_distance
 
     @numba.njit(cache=True)
     def _geom_distance_c(m: int, d: int, g1: int, g2: int, distmax: float) -> float:
         # _geom_distance, statement for statement (same calls, same arithmetic, same order).
-        r = _mj_geom_distance(m, d, g1, g2, distmax)
+        r = _mj_geom_distance(m, d, g1, g2, distmax, 0)
         if r > 0.0:
             return r
-        if _mj_geom_distance(m, d, g1, g2, _VERIFY_M) < _VERIFY_M:
+        if _mj_geom_distance(m, d, g1, g2, _VERIFY_M, 0) < _VERIFY_M:
             return r
         lo, hi = _VERIFY_M, distmax
         for _ in range(16):
             mid = 0.5 * (lo + hi)
-            v = _mj_geom_distance(m, d, g1, g2, mid)
+            v = _mj_geom_distance(m, d, g1, g2, mid, 0)
             if v >= mid:
                 lo = mid
             elif v > 0.0:

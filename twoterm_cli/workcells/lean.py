@@ -29,6 +29,8 @@ import numba
 import mujoco
 import numpy as np
 
+from .. import mjc
+
 #: Nullspace joint stiffness (robosuite's ``nullspace_torques`` default), 1/s^2.
 NULLSPACE_KP = 10.0
 
@@ -233,6 +235,29 @@ def _osc_substep(M_full, jac, qpos, qvel, qfrc_bias, site_xpos, site_xmat, ctrl,
         ctrl[idx[2, k]] = tau[k]
 
 
+if mjc.AVAILABLE:
+    @numba.njit(cache=True)
+    def _substeps(m, d, first, last, eef, jac, M, qM, qpos, qvel, qfrc_bias, site_xpos, site_xmat, ctrl, goal, prm, idx,
+                  sites, tau):
+        """Run substeps ``first`` to ``last`` - 1 of a control step: LeanStepper.step's loop, compiled.
+
+        The same MuJoCo calls (twoterm_cli/mjc.py) and the same compiled
+        control law in the same order, without a round trip through Python
+        per substep. ``m``, ``d`` are the addresses of the model and data; the
+        arrays are views of the data's own buffers, read after each call.
+        """
+        jacp = jac.ctypes.data
+        jacr = jacp + 3 * jac.shape[1] * 8  # row 3 of the C-ordered (6, nv) float64 array
+        for _ in range(first, last):
+            mjc.step1(m, d)
+            mjc.jac_site(m, d, jacp, jacr, eef)
+            mjc.full_m(m, M.ctypes.data, qM.ctypes.data)
+            _osc_substep(M, jac, qpos, qvel, qfrc_bias, site_xpos, site_xmat, ctrl, goal, prm, idx, sites, tau)
+            mjc.step2(m, d)
+else:  # pragma: no cover - no MuJoCo shared library beside the bindings
+    _substeps = None
+
+
 class LeanStepper:
     """Step a built robosuite Panda environment with OSC_POSE computed directly on its MjData.
 
@@ -293,6 +318,8 @@ class LeanStepper:
         self._M = np.zeros((m.nv, m.nv))
         self._tau = np.zeros(n)
         self._goal = np.zeros(12)
+        #: Whether substeps after the first run in one compiled loop (same results; False: all in Python).
+        self.compiled = _substeps is not None
         self._set_state_from(arm, grip, robot.gripper[arm_name])
 
     @staticmethod
@@ -406,7 +433,10 @@ class LeanStepper:
         # MjData's arrays are fixed buffers: take the views once per step, not per substep.
         qpos, qvel, bias, qM, xpos, xmat, ctrl = d.qpos, d.qvel, d.qfrc_bias, d.qM, d.site_xpos, d.site_xmat, d.ctrl
         eef = self.eef_site
-        for i in range(self.n_substeps):
+        # Substep 0 sets the goal (in Python, from its kinematics); the rest go to the
+        # compiled loop when there is one, with the same results.
+        last = 1 if self.compiled else self.n_substeps
+        for i in range(last):
             mujoco.mj_step1(m, d)
             if self._cached is not None:
                 self._cached_substep(action, i == 0)
@@ -417,6 +447,9 @@ class LeanStepper:
                 mujoco.mj_fullM(m, M, qM)
                 _osc_substep(M, jac, qpos, qvel, bias, xpos, xmat, ctrl, goal, prm, idx, sites, tau)
             mujoco.mj_step2(m, d)
+        if last < self.n_substeps:
+            _substeps(m._address, d._address, last, self.n_substeps, eef, jac, M, qM, qpos, qvel, bias, xpos, xmat, ctrl,
+                      goal, prm, idx, sites, tau)
         env = self.env
         env.timestep += 1
         env.cur_time += env.control_timestep
