@@ -16,7 +16,7 @@ FACADE = PKG.parent / "twoterm"
 LAYERS = [
     ("__init__", "errors", "control", "seeds", "_resources", "arms", "protocols"),  # foundation: plain data and constants
     ("filter",),  # the pure-numpy core
-    ("sensing", "geometry"),  # geometry providers
+    ("sensing", "geometry", "mjc"),  # geometry providers; mjc: MuJoCo C functions for compiled loops
     ("workcells",),  # MJCF builders, the robosuite environment, the lean stepper
     ("policies",),
     ("records", "episodes", "sharing"),  # the rollout loop
