@@ -181,8 +181,8 @@ class Store:
             if ep_id is None:
                 return False
             if rec.steps:
-                _insert_many(conn, Step, _step_rows(ep_id, rec))
-                _insert_many(conn, StepClearance, _clearance_rows(ep_id, rec))
+                _insert_many(conn, Step, STEP_COLUMNS, _step_rows(ep_id, rec))
+                _insert_many(conn, StepClearance, CLEARANCE_COLUMNS, _clearance_rows(ep_id, rec))
             if rec.activations:
                 conn.execute(insert(PredicateActivation), [
                     {"episode_id": ep_id, "predicate": p, "margin_m": float(m), "active_steps": int(n)}
@@ -204,24 +204,33 @@ def _insert_ignore(conn: Connection, model, values: dict, keys: list[str]) -> in
         return None
 
 
-def _insert_many(conn: Connection, model, rows: list[dict]) -> None:
-    """Insert ``rows`` (all with the same keys) in the connection's transaction.
+def _insert_many(conn: Connection, model, cols: tuple[str, ...], rows: list[tuple]) -> None:
+    """Insert ``rows`` (tuples in the order of ``cols``) in the connection's transaction.
 
-    On PostgreSQL through psycopg 3 the rows go by COPY, several times faster
-    than batched INSERTs for an episode's hundreds of step rows; it matters
-    there, where one driver stores what a whole cluster simulates.
+    An episode is hundreds of step rows and twice as many clearance rows, and
+    the process that stores them shares the machine with the workers that
+    simulate: the rows go the cheapest way each driver offers. On SQLite
+    that is the driver's own executemany on plain tuples (SQLAlchemy's
+    per-row processing cost about three times as much; the stored values are
+    the same: Python bools are stored as the integers 1 and 0 either way);
+    on PostgreSQL through psycopg 3, COPY, several times faster than batched
+    INSERTs, where one driver stores what a whole cluster simulates.
     """
     if not rows:
         return
-    if conn.dialect.name == "postgresql" and conn.dialect.driver == "psycopg":
-        cols = list(rows[0])
-        names = ", ".join(f'"{c}"' for c in cols)  # the models' own column names
-        with conn.connection.driver_connection.cursor() as cur:
-            with cur.copy(f'COPY "{model.__tablename__}" ({names}) FROM STDIN') as copy:
-                for r in rows:
-                    copy.write_row([r[c] for c in cols])
+    names = ", ".join(f'"{c}"' for c in cols)  # the models' own column names, never user input
+    table = model.__tablename__
+    if conn.dialect.name == "sqlite":
+        conn.connection.driver_connection.executemany(
+            f'INSERT INTO "{table}" ({names}) VALUES ({", ".join("?" * len(cols))})', rows)
         return
-    conn.execute(insert(model), rows)
+    if conn.dialect.name == "postgresql" and conn.dialect.driver == "psycopg":
+        with conn.connection.driver_connection.cursor() as cur:
+            with cur.copy(f'COPY "{table}" ({names}) FROM STDIN') as copy:
+                for r in rows:
+                    copy.write_row(r)
+        return
+    conn.execute(insert(model), [dict(zip(cols, r)) for r in rows])
 
 
 def _process_alive(pid: int, started_at: datetime | None) -> bool:
@@ -254,29 +263,29 @@ def _process_start(pid: int) -> datetime | None:
     return datetime.fromtimestamp(btime + ticks / hz, timezone.utc).replace(tzinfo=None)
 
 
-def _step_rows(ep_id: int, rec: EpisodeRecord) -> list[dict]:
+STEP_COLUMNS = ("episode_id", "t", "payload_x_m", "payload_y_m", "payload_z_m", "rejected", "fallback", "slack_m", "contact",
+                "cmd_dx", "cmd_dy", "cmd_dz", "exec_dx", "exec_dy", "exec_dz", "fallback_held", "no_direction")
+CLEARANCE_COLUMNS = ("episode_id", "t", "module", "terminal", "true_m", "seen_m")
+
+
+def _step_rows(ep_id: int, rec: EpisodeRecord) -> list[tuple]:
     p, c, x = rec.payload_pos.tolist(), rec.cmd.tolist(), rec.exec.tolist()
     rej, con = rec.rejected.tolist(), rec.contact.tolist()
     fb, sl = rec.fallback.tolist(), rec.slack.tolist()
     held = rec.held.tolist() if rec.held is not None else [None] * rec.steps
     nod = rec.no_direction.tolist() if rec.no_direction is not None else [None] * rec.steps
     return [
-        {
-            "episode_id": ep_id, "t": t, "payload_x_m": p[t][0], "payload_y_m": p[t][1], "payload_z_m": p[t][2],
-            "rejected": bool(rej[t]), "fallback": fb[t], "slack_m": None if sl[t] != sl[t] else sl[t],
-            "contact": bool(con[t]), "cmd_dx": c[t][0], "cmd_dy": c[t][1], "cmd_dz": c[t][2],
-            "exec_dx": x[t][0], "exec_dy": x[t][1], "exec_dz": x[t][2],
-            "fallback_held": None if held[t] is None else bool(held[t]),
-            "no_direction": None if nod[t] is None else bool(nod[t]),
-        }
+        (ep_id, t, p[t][0], p[t][1], p[t][2], bool(rej[t]), fb[t], None if sl[t] != sl[t] else sl[t], bool(con[t]),
+         c[t][0], c[t][1], c[t][2], x[t][0], x[t][1], x[t][2],
+         None if held[t] is None else bool(held[t]), None if nod[t] is None else bool(nod[t]))
         for t in range(rec.steps)
     ]
 
 
-def _clearance_rows(ep_id: int, rec: EpisodeRecord) -> list[dict]:
+def _clearance_rows(ep_id: int, rec: EpisodeRecord) -> list[tuple]:
     tr, se = rec.true_clearance.tolist(), rec.seen_clearance.tolist()
     return [
-        {"episode_id": ep_id, "t": t, "module": m, "terminal": j, "true_m": tr[t][m][j], "seen_m": se[t][m][j]}
+        (ep_id, t, m, j, tr[t][m][j], se[t][m][j])
         for t in range(len(tr))
         for m in range(len(tr[t]))
         for j in (0, 1)
