@@ -1,12 +1,13 @@
 """Projected wall time of the paper's whole study on this machine, from a short timing sample.
 
-    python benchmarks/study_time.py [--episodes 192] [--workers 2] [--samples 3]
+    python benchmarks/study_time.py [--episodes 192] [--workers 2] [--samples K]
 
 Plans ``twoterm study paper`` (every table and figure of the Experiments
-section, 192 matched episodes per arm), times ``--samples`` seed tasks of
-its largest groups of arms with prefix sharing and the default backend, and
-projects the whole study (target: under one hour on 2 cores). The same
-estimate is what ``twoterm study paper --dry-run`` prints.
+section, 192 matched episodes per arm), times one seed task of every group
+of arms that shares a trunk (or of the ``--samples`` largest) with prefix
+sharing and the default backend, and projects the whole study (target: under
+one hour on 2 cores). The same estimate is what ``twoterm study paper
+--dry-run`` prints.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=None, help="override every experiment's count (default: the protocol's)")
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--samples", type=int, default=3)
+    ap.add_argument("--samples", type=int, default=None, help="time only the K largest trunk groups (default: all)")
     args = ap.parse_args()
     plan = plan_study(load_protocol("paper"), Settings(workcells=("frontier_bench",), workers=args.workers), args.episodes)
     est = estimate(plan, samples=args.samples)

@@ -46,8 +46,8 @@ def study(protocol: Annotated[str, typer.Argument(metavar="PROTOCOL", help="A pr
             say("timing a short sample...", console=err)
             est = ex.estimate(plan)
             say(f"estimated wall time on this machine: {_minutes(est.seconds)} with {plan.settings.workers} worker(s) "
-                f"({est.per_arm_episode_s:.3f} s per arm-episode with prefix sharing, from a sample of "
-                f"{est.sample_arm_episodes} arm-episodes in {est.sample_seconds:.1f} s)")
+                f"({est.per_arm_episode_s:.3f} s per arm-episode with prefix sharing, from one seed of each trunk group: "
+                f"{est.sample_arm_episodes} arm-episodes in {est.sample_seconds:.1f} s; storing and the report not counted)")
         return
     prepare_dir(out_dir)  # a wrong --out is refused before hours of simulation
     store = open_store(opts.db)

@@ -302,26 +302,43 @@ class Estimate:
     sample_seconds: float
 
 
-def estimate(study: StudyPlan, samples: int = 2) -> Estimate:
-    """Return the study's projected wall time on this machine from running ``samples`` seed tasks now.
+def estimate(study: StudyPlan, samples: int | None = None) -> Estimate:
+    """Return the study's projected wall time on this machine from running one seed of each trunk group now.
 
-    The sample runs the largest groups of arms that share a trunk for one seed
-    each (nothing is stored), gives the time per arm-episode with prefix
-    sharing as the study will run, and scales it to the study's episodes and
-    workers (about linear on this machine: two processes run at twice one).
+    Every group of arms that shares a trunk (one workcell, policy and step
+    cap) runs one seed task, all its arms with prefix sharing as the study
+    will run them (nothing is stored); a group's cost per arm-episode times
+    its arm-episodes, summed and divided by the workers (about linear on this
+    machine: two processes run at twice one), is the projection. Groups take
+    different seeds (spread over their range), so one unlucky seed does not
+    set the rate for the whole study. ``samples`` limits the sample to that
+    many of the largest groups; the rest are projected at their mean rate.
     """
+    groups = sorted(group_by_trunk(study.arms), key=len, reverse=True)
+    sampled = groups if samples is None else groups[:samples]
     tasks = []
-    for group in sorted(group_by_trunk(study.arms), key=len, reverse=True)[:samples]:
-        seed = min(study.seeds[group[0].config_hash])
-        tasks += plan_tasks(group, {}, study.settings, {a.config_hash: range(seed, seed + 1) for a in group})
+    for i, group in enumerate(sampled):
+        pool = sorted(set().union(*(set(study.seeds[a.config_hash]) for a in group)))
+        seed = pool[(i * 37) % len(pool)]
+        want = {a.config_hash: range(seed, seed + 1) for a in group if seed in study.seeds[a.config_hash]}
+        tasks.append((group, plan_tasks([a for a in group if a.config_hash in want], {}, study.settings, want)))
     state = WorkerState()
-    for t in tasks:  # build each simulator (and load the lean kernel) outside the timing
+    for _, ts in tasks:  # build each simulator (and load the compiled kernels) outside the timing
+        t = ts[0]
         state.run(replace(t, arms=tuple(replace(a, max_steps=2) for a in t.arms[:1])))
-    t0 = time.perf_counter()
-    n = 0
-    for t in tasks:
-        n += len(state.run(t))
-    dt = time.perf_counter() - t0
-    per = dt / max(n, 1)
+    core_s, n, dt_all, rates = 0.0, 0, 0.0, []
+    for group, ts in tasks:
+        t0 = time.perf_counter()
+        k = sum(len(state.run(t)) for t in ts)
+        dt = time.perf_counter() - t0
+        dt_all += dt
+        n += k
+        rate = dt / max(k, 1)
+        rates.append(rate)
+        core_s += rate * sum(len(study.seeds[a.config_hash]) for a in group)
+    mean = sum(rates) / max(len(rates), 1)
+    for group in groups[len(sampled):]:
+        core_s += mean * sum(len(study.seeds[a.config_hash]) for a in group)
     workers = max(1, study.settings.workers)
-    return Estimate(per * study.episodes / workers, per, n, dt)
+    per = core_s / max(study.episodes, 1)
+    return Estimate(per * study.episodes / workers, per, n, dt_all)
