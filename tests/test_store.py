@@ -105,20 +105,23 @@ def test_a_signal_during_a_write_lands_after_it(tmp_path, signum):
     def on_term(*_):
         raise KeyboardInterrupt
 
-    previous = signal.signal(signal.SIGTERM, on_term)
+    # Python's own Ctrl-C handler, as in a terminal (a background job starts with SIGINT ignored).
+    previous = signal.signal(signal.SIGTERM, on_term), signal.signal(signal.SIGINT, signal.default_int_handler)
     event.listen(store.engine, "before_cursor_execute", signal_mid_write)
     try:
         with pytest.raises(KeyboardInterrupt):
             store.record(run, arm, synthetic_record(1))
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # put back as it was
+        assert signal.getsignal(signal.SIGTERM) is on_term
     finally:
         event.remove(store.engine, "before_cursor_execute", signal_mid_write)
-        signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGTERM, previous[0])
+        signal.signal(signal.SIGINT, previous[1])
     assert sent == [signum]
     assert store.engine.pool.checkedout() == 0
     assert store.done_seeds(arm) == {1} and _check_whole(tmp_path / "s.db") == 1  # the episode went in whole
     store.finish_run(run, "interrupted")  # no lock left behind
     assert sqlite3.connect(tmp_path / "s.db").execute("SELECT status FROM runs").fetchall() == [("interrupted",)]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 def test_sigkill_mid_episode_leaves_no_partial_episode_and_resume_completes(tmp_path):
