@@ -136,3 +136,27 @@ def test_a_refused_fork_falls_back_to_the_same_records_from_scratch(monkeypatch)
         _same(got[h].record, rec, h)
         assert got[h].record.inherited_steps == 0
     assert os.fork is refuse
+
+
+def test_a_worker_keeps_few_simulators_and_a_rebuilt_one_gives_the_same_episodes(monkeypatch):
+    # A worker that kept every workcell it met would reserve more address
+    # space than the kernel lets a process fork with, and stop branching.
+    from dataclasses import replace
+
+    from twoterm_cli.executor import SeedTask, WorkerState
+
+    closed = []
+    real_close = Workcell.close
+    monkeypatch.setattr(Workcell, "close", lambda self: (closed.append(self.spec.name), real_close(self)))
+    a = tuple(replace(ARMS[k], max_steps=120, backend="lean") for k in ("none", "hold"))
+    b = (ArmConfig("narrow_pair", "scripted", max_steps=120, backend="lean"),)
+    state = WorkerState(max_workcells=1)
+    first = {x.config_hash: r.record for x, r in state.run(SeedTask(3, a))}
+    state.run(SeedTask(3, b))
+    assert closed == ["frontier_bench"] and len(state.workcells) == 1
+    again = {x.config_hash: r.record for x, r in state.run(SeedTask(3, a))}  # rebuilt from its spec
+    assert closed == ["frontier_bench", "narrow_pair"]
+    for h, rec in first.items():
+        _same(again[h], rec, h)
+    with pytest.raises(ValueError, match="max_workcells"):
+        WorkerState(max_workcells=0)

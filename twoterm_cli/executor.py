@@ -11,12 +11,14 @@ executor only has to offer the same ``run``.
 from __future__ import annotations
 
 import ctypes
+import gc
 import multiprocessing as mp
 import os
 import signal
 import sys
 import threading
 import time
+from collections import OrderedDict
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
@@ -60,12 +62,41 @@ def group_by_trunk(arms: Iterable[ArmConfig]) -> list[list[ArmConfig]]:
     return list(groups.values())
 
 
-class WorkerState:
-    """Simulators and policies a worker keeps between episodes (one per workcell, policy)."""
+#: Simulators a worker keeps built at once. Each reserves about 2.5 GB of
+#: address space (robosuite's MjData arena and the geometry's scratch copy,
+#: mostly never touched), and the kernel refuses a fork from a process whose
+#: private writable mappings exceed RAM: a worker that kept every workcell of
+#: the paper study could no longer branch, and ran those seeds from scratch.
+#: Tasks come grouped by workcell, so two cost one rebuild per group change.
+MAX_WORKCELLS = 2
 
-    def __init__(self) -> None:
-        self.workcells: dict = {}
+
+class WorkerState:
+    """Simulators and policies a worker keeps between episodes (one per workcell, policy).
+
+    At most ``max_workcells`` simulators stay built, the least recently used
+    closed first; a rebuilt one gives the same episodes (every episode starts
+    from a reset).
+    """
+
+    def __init__(self, max_workcells: int = MAX_WORKCELLS) -> None:
+        if max_workcells < 1:
+            raise ValueError(f"max_workcells must be >= 1, got {max_workcells!r}")
+        self.max_workcells = max_workcells
+        self.workcells: OrderedDict = OrderedDict()
         self.policies: dict = {}
+
+    def _workcell(self, key, build):
+        if key in self.workcells:
+            self.workcells.move_to_end(key)
+            return self.workcells[key]
+        while len(self.workcells) >= self.max_workcells:
+            _, old = self.workcells.popitem(last=False)
+            old.close()
+            del old
+            gc.collect()  # robosuite's objects hold cycles: free the arenas now, before the next fork
+        self.workcells[key] = wc = build()
+        return wc
 
     def run(self, task: SeedTask) -> list[tuple[ArmConfig, EpisodeResult]]:
         """Return each arm's episode at the task's seed."""
@@ -83,10 +114,12 @@ class WorkerState:
         policy = self.policies[pkey]
         # The arm's stored workcell content, not today's file: an edited file is another arm.
         wkey = (arm.workcell_digest or arm.workcell, bool(policy.needs_image), arm.backend)
-        if wkey not in self.workcells:
+
+        def build():
             spec = WorkcellSpec.from_data(arm.workcell_spec) if arm.workcell_spec else load(arm.workcell)
-            self.workcells[wkey] = Workcell(spec, camera=policy.needs_image, backend=arm.backend)
-        wc, instruction = self.workcells[wkey], opts.get("instruction")
+            return Workcell(spec, camera=policy.needs_image, backend=arm.backend)
+
+        wc, instruction = self._workcell(wkey, build), opts.get("instruction")
         if task.share and len(task.arms) > 1 and can_share(policy):
             runs = [ArmRun(a.config_hash, make_filter(a), make_noise(a), make_occupancy(a)) for a in task.arms]
             try:

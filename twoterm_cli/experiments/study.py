@@ -323,11 +323,10 @@ def estimate(study: StudyPlan, samples: int | None = None) -> Estimate:
         want = {a.config_hash: range(seed, seed + 1) for a in group if seed in study.seeds[a.config_hash]}
         tasks.append((group, plan_tasks([a for a in group if a.config_hash in want], {}, study.settings, want)))
     state = WorkerState()
-    for _, ts in tasks:  # build each simulator (and load the compiled kernels) outside the timing
-        t = ts[0]
-        state.run(replace(t, arms=tuple(replace(a, max_steps=2) for a in t.arms[:1])))
     core_s, n, dt_all, rates = 0.0, 0, 0.0, []
     for group, ts in tasks:
+        t = ts[0]  # build the group's simulator (and load the compiled kernels) outside the timing
+        state.run(replace(t, arms=tuple(replace(a, max_steps=2) for a in t.arms[:1])))
         t0 = time.perf_counter()
         k = sum(len(state.run(t)) for t in ts)
         dt = time.perf_counter() - t0
