@@ -77,9 +77,13 @@ def _context_caption(t: TableData) -> str:
     return "; ".join(ctx)
 
 
-def _figures_for(t: TableData, arms: list[ArmData], allowance_m: float, out_dir: Path, error_bars: bool,
-                 written: list[Path]) -> list[Figure]:
-    """Draw the figures that go with table ``t``; return them (their PNG and PDF appended to ``written``)."""
+def _figures_for(t: TableData, every: list[ArmData], arms: list[ArmData], allowance_m: float, out_dir: Path,
+                 error_bars: bool, written: list[Path]) -> list[Figure]:
+    """Draw the figures that go with table ``t``; return them (their PNG and PDF appended to ``written``).
+
+    ``every`` is the arms shown; ``arms`` the same with one unfiltered arm per
+    trunk (:func:`one_reference`), which every figure but occupancy's uses.
+    """
     figs: list[Figure] = []
     ctx = _context_caption(t)
 
@@ -88,7 +92,6 @@ def _figures_for(t: TableData, arms: list[ArmData], allowance_m: float, out_dir:
         written.extend(paths)
         figs.append(Figure(paths[0], f"{what}. {ctx}" if ctx else what))
 
-    every, arms = arms, one_reference(arms)  # occupancy needs its own unfiltered arm; the rest show one
     groups = _group(arms)
     if t.key == "reach":
         base = [a for a in arms if not a.config.filtered and a.n]
@@ -135,6 +138,7 @@ def write_report(out_dir: Path, tables: list[TableData], arms: list[ArmData], al
     """
     prepare_dir(out_dir)
     shown = (selection or ArmSelection()).apply(arms)
+    reference = one_reference(shown)  # occupancy needs its own unfiltered arm; the rest show one
     written: list[Path] = []
     sections: list[Section] = []
     try:
@@ -145,9 +149,9 @@ def write_report(out_dir: Path, tables: list[TableData], arms: list[ArmData], al
                 path.write_text(render_fn(t))
                 written.append(path)
                 files.append(path.name)
-            figs = _figures_for(t, shown, allowance_m, out_dir, error_bars, written)
+            figs = _figures_for(t, shown, reference, allowance_m, out_dir, error_bars, written)
             sections.append(Section(t, figs, files + [f.png.name for f in figs]))
-        panels = frontier_panels(one_reference(shown))
+        panels = frontier_panels(reference)
         if panels:
             written += write_frontier({k: frontier_arms(v) for k, v in panels.items()}, allowance_m, out_dir, error_bars)
         index = out_dir / "index.html"
