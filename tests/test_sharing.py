@@ -40,30 +40,122 @@ def _same(a, b, where):
 
 
 @pytest.mark.slow
-def test_shared_equals_from_scratch():
+def test_shared_equals_from_scratch(monkeypatch):
+    """Both ways of branching (restore in process, fork) give every arm exactly its from-scratch episode."""
+    from twoterm_cli import sharing
+
     wc = Workcell(load("frontier_bench"), backend="lean")  # the default stepping path
     pol = make_policy("scripted")
-    branched = inherited_all = 0
     try:
-        for seed in (0, 1):
-            runs = [ArmRun(k, make_filter(a), make_noise(a)) for k, a in ARMS.items()]
-            shared = run_shared(wc, pol, seed, runs, max_steps=220)
-            for k, a in ARMS.items():
-                alone = run_episode(wc, pol, seed, make_filter(a), make_noise(a), max_steps=220).record
-                got = shared[k].record
-                _same(got, alone, (seed, k))
-                if a.filtered:
-                    if got.inherited_steps == got.steps:
-                        inherited_all += 1
-                        assert not got.rejected.any()
+        alone = {(seed, k): run_episode(wc, pol, seed, make_filter(a), make_noise(a), max_steps=220).record
+                 for seed in (0, 1) for k, a in ARMS.items()}
+        assert sharing.branch_mode(wc, pol) == "restore"  # the lean backend's default
+        for mode in ("restore", "fork"):
+            monkeypatch.setattr(sharing, "branch_mode", lambda w, p, mode=mode: mode)
+            branched = inherited_all = 0
+            for seed in (0, 1):
+                runs = [ArmRun(k, make_filter(a), make_noise(a)) for k, a in ARMS.items()]
+                shared = run_shared(wc, pol, seed, runs, max_steps=220)
+                for k, a in ARMS.items():
+                    got = shared[k].record
+                    _same(got, alone[seed, k], (mode, seed, k))
+                    if a.filtered:
+                        if got.inherited_steps == got.steps:
+                            inherited_all += 1
+                            assert not got.rejected.any()
+                        else:
+                            branched += 1
+                            assert got.rejected[got.inherited_steps] and not got.rejected[:got.inherited_steps].any()
                     else:
-                        branched += 1
-                        assert got.rejected[got.inherited_steps] and not got.rejected[:got.inherited_steps].any()
-                else:
-                    assert got.inherited_steps == 0
+                        assert got.inherited_steps == 0
+            assert branched >= 4 and inherited_all >= 2, mode  # both paths were exercised
     finally:
         wc.close()
-    assert branched >= 4 and inherited_all >= 2  # both paths were exercised
+
+
+@pytest.mark.slow
+def test_branches_restored_in_process_do_not_depend_on_their_order():
+    """Forward vs reverse branch order: four fallbacks first reject at the same step and branch one after another
+    from one restored state; each gets the same episode in either order, and the trunk goes on unchanged."""
+    fallbacks = ("hold", "retreat", "sampled_search", "barrier_projection")
+    arms = {"none": ARMS["none"]} | {
+        f: ArmConfig("frontier_bench", "scripted", "composite", 0.02, 0.005, f) for f in fallbacks}
+    wc = Workcell(load("frontier_bench"), backend="lean")
+    pol = make_policy("scripted")
+    try:
+        for seed in (0, 7):  # seeds where the composite arms reject within the step cap
+            out = []
+            for keys in (list(arms), list(arms)[::-1]):
+                runs = [ArmRun(k, make_filter(arms[k]), make_noise(arms[k])) for k in keys]
+                out.append({k: r.record for k, r in run_shared(wc, pol, seed, runs, max_steps=200).items()})
+            forward, reverse = out
+            starts = {forward[f].inherited_steps for f in fallbacks}
+            assert len(starts) == 1 and forward[fallbacks[0]].inherited_steps < forward[fallbacks[0]].steps, starts
+            assert len({forward[f].exec.tobytes() for f in fallbacks}) == len(fallbacks)  # they did diverge
+            for k in arms:
+                _same(forward[k], reverse[k], (seed, k))
+    finally:
+        wc.close()
+
+
+def test_restoring_puts_back_every_field_and_repeats_exactly():
+    """Exact repeat: steps run inside ``restoring`` leave no trace, and running them again gives the same numbers."""
+    import mujoco
+
+    from twoterm_cli.seeds import LAYOUT_STREAM, episode_rng
+
+    wc = Workcell(load("frontier_bench"), backend="lean")
+    pol = make_policy("scripted")
+    try:
+        obs = wc.reset(5, episode_rng(5, LAYOUT_STREAM))
+        pol.reset(5, wc.spec.instruction)
+        for _ in range(40):
+            obs = wc.step(pol.act(obs))
+        m, d = wc.sim.model._model, wc.sim.data._data
+
+        def snapshot():
+            full = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
+            mujoco.mj_getState(m, d, full, mujoco.mjtState.mjSTATE_INTEGRATION)
+            derived = [np.array(getattr(d, f)) for f in ("site_xpos", "xquat", "geom_xpos", "qfrc_bias", "qacc")]
+            return (full, derived, d.ncon, np.array(d.contact.geom[:d.ncon]), wc.lean.get_state()["gripper_action"],
+                    wc.t, wc.env.timestep, wc.geometry.terminal_clearances(np.zeros((1, 3))))
+
+        def roll(o, n=30):
+            trail = []
+            for _ in range(n):
+                o = wc.step(np.r_[0.6, -0.4, 0.3, 0, 0, 0, 1.0])
+                trail.append(np.r_[d.qpos, d.qvel, d.ctrl])
+            return np.array(trail)
+
+        before = snapshot()
+        with wc.restoring():
+            first = roll(obs)
+        after = snapshot()
+        with wc.restoring():
+            second = roll(obs)
+        np.testing.assert_array_equal(first, second)
+        assert not np.array_equal(first[0], first[-1])  # the roll moved the arm
+        for x, y in zip(before, after):
+            if isinstance(x, list):
+                for u, v in zip(x, y):
+                    np.testing.assert_array_equal(u, v)
+            else:
+                np.testing.assert_array_equal(x, y)
+        with pytest.raises(RuntimeError, match="nest"):
+            with wc.restoring():
+                with wc.restoring():
+                    pass
+    finally:
+        wc.close()
+    slow = Workcell(load("frontier_bench"))  # robosuite's own stepping: its controllers are not captured
+    try:
+        slow.reset(0, episode_rng(0, LAYOUT_STREAM))
+        assert not slow.can_restore
+        with pytest.raises(RuntimeError, match="fork"):
+            with slow.restoring():
+                pass
+    finally:
+        slow.close()
 
 
 def test_shared_and_no_share_commands_store_the_same_rows(tmp_path):
@@ -129,6 +221,7 @@ def test_a_refused_fork_falls_back_to_the_same_records_from_scratch(monkeypatch)
 
     monkeypatch.setattr(sharing.os, "fork", refuse)
     monkeypatch.setattr(sharing, "FORK_PAUSE_S", 0.0)
+    monkeypatch.setattr(sharing, "branch_mode", lambda w, p: "fork")  # the lean backend restores in process by default
     got = {a.config_hash: r for a, r in state.run(SeedTask(0, arms, share=True))}
     assert len(tries) == sharing.FORK_TRIES  # retried, then gave up sharing for this seed
     assert got[arms[1].config_hash].record.rejected.any()  # the filtered arm did need a branch

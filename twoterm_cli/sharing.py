@@ -6,19 +6,31 @@ trunk runs the unfiltered episode once and, at every step, asks every
 pending arm's filter for its slack on that state (its own predicate, margin,
 horizon and sensing bias). An arm that never rejects inherits the trunk with
 its own slack column. An arm whose first rejection is at step k continues
-from the trunk's state at step k, with its filter active, in a child process
-made by ``os.fork()`` at that moment.
+from the trunk's state at step k, with its filter active, and the trunk
+then goes on from that same state.
 
-Why fork: the state at step k is everything that decides the future
-(MuJoCo's integration state and warm start, robosuite's controller goal,
-interpolators, gripper action and observable buffers, the policy's state
-and random generator). A forked child has all of it, exactly, by
-construction, where an explicit snapshot would have to name every piece of
-robosuite's internals and stay right as they change. The trunk waits for
-each child, so one process runs at a time and memory stays one copy-on-write
-child deep. Limits: POSIX only, and state-only episodes (a GL or CUDA
-context does not survive a fork), so policies that need camera images run
-every arm from scratch (:func:`can_share`).
+How a branch gets the state at step k (everything that decides the future):
+
+- **Restore, in process** (the lean backend, the default). Everything a lean
+  control step reads or writes is the MjData, the lean controller's goal and
+  gripper state, and two step counters; with the policy's state (its phase,
+  random generator) that is the whole future. :meth:`Workcell.restoring`
+  copies all of it aside (``mj_copyData``: the derived kinematics, contacts
+  and constraint arrays too, not only the integration state), the branch
+  runs, and the copy is put back. That costs well under a millisecond,
+  where a fork of a process holding a simulator costs about 40 ms (copying
+  and then tearing down the page tables of some 600 MB), once per branch.
+- **Fork** (the robosuite backend, and any workcell or policy that cannot
+  restore). robosuite's ``env.step`` also moves its controllers,
+  interpolators and observable buffers; a child made by ``os.fork()`` has
+  all of it, exactly, by construction, where an explicit snapshot would have
+  to name every piece of robosuite's internals and stay right as they
+  change. The trunk waits for each child, so one process runs at a time and
+  memory stays one copy-on-write child deep. POSIX only.
+
+Either way only state-only episodes share: a GL or CUDA context neither
+survives a fork nor is part of a restorable state, so policies that need
+camera images run every arm from scratch (:func:`can_share`).
 
 The result is bit-identical to running every arm from scratch (every stored
 column but wall-clock time): the trunk executes the same actions the
@@ -28,6 +40,7 @@ continues through the same step function, :func:`episodes.continue_episode`.
 
 from __future__ import annotations
 
+import copy
 import os
 import pickle
 import signal
@@ -81,6 +94,13 @@ class ArmRun:
     occupancy: Occupancy | None = None
 
 
+def branch_mode(workcell: Workcell, policy) -> str:
+    """Return how branches of ``workcell`` and ``policy`` get the trunk's state: ``"restore"`` or ``"fork"``."""
+    if workcell.can_restore and callable(getattr(policy, "get_state", None)) and callable(getattr(policy, "set_state", None)):
+        return "restore"
+    return "fork"
+
+
 def can_share(policy) -> bool:
     """Return whether episodes of ``policy`` can be branched by fork (POSIX, no rendering context)."""
     return hasattr(os, "fork") and not getattr(policy, "needs_image", False)
@@ -116,6 +136,7 @@ def run_shared(workcell: Workcell, policy, seed: int, runs: list[ArmRun], instru
     slack = {r.key: np.full(steps, np.nan) for r in pending}
     counts = {r.key: r.occupancy.counter() for r in unfiltered if r.occupancy is not None}
     geo, obs, success = workcell.geometry, start.obs, False
+    branch = _branch_here if branch_mode(workcell, policy) == "restore" else _branch
     try:
         for t in range(steps):
             action = np.asarray(policy.act(obs), dtype=float)
@@ -127,7 +148,7 @@ def run_shared(workcell: Workcell, policy, seed: int, runs: list[ArmRun], instru
                     slack[r.key][t] = s
                     still.append(r)
                 else:
-                    results[r.key] = _branch(workcell, policy, obs, action, trunk, slack[r.key], t, steps, r,
+                    results[r.key] = branch(workcell, policy, obs, action, trunk, slack[r.key], t, steps, r,
                                              seen[r.key], bias[r.key], seed, t0)
             pending = still
             trunk.decision(t, action, None)
@@ -153,10 +174,35 @@ def run_shared(workcell: Workcell, policy, seed: int, runs: list[ArmRun], instru
     return results
 
 
+def _finish(workcell, policy, obs, action, trunk: StepLog, slack_col: np.ndarray, t: int, steps: int, r: ArmRun,
+            seen, bias, seed: int, t0: float) -> EpisodeRecord:
+    """Run arm ``r`` on from the live state at step ``t`` (its first rejection, of ``action``); return its record."""
+    M = trunk.true.shape[1]
+    log = StepLog(steps, M, filtered=True)
+    log.copy_prefix(trunk, t)
+    log.slack[:t] = slack_col[:t]
+    try:
+        success = continue_episode(workcell, policy, obs, log, t, steps, r.runtime_filter, seen, action=action)
+        return log.to_record(seed, success, bias, r.runtime_filter.gain, time.perf_counter() - t0, inherited_steps=t)
+    except SimulationError as exc:
+        return EpisodeRecord.failed(seed, str(exc), M, time.perf_counter() - t0)
+
+
+def _branch_here(workcell, policy, obs, action, trunk: StepLog, slack_col: np.ndarray, t: int, steps: int, r: ArmRun,
+                 seen, bias, seed: int, t0: float) -> EpisodeResult:
+    """Continue arm ``r`` from the trunk's state at step ``t`` in this process, then put that state back."""
+    # The policy has already acted at step t; its state after that act is what the branch and the trunk go on from.
+    saved = copy.deepcopy(policy.get_state())
+    try:
+        with workcell.restoring():
+            return EpisodeResult(_finish(workcell, policy, obs, action, trunk, slack_col, t, steps, r, seen, bias, seed, t0))
+    finally:
+        policy.set_state(copy.deepcopy(saved))
+
+
 def _branch(workcell, policy, obs, action, trunk: StepLog, slack_col: np.ndarray, t: int, steps: int, r: ArmRun,
             seen, bias, seed: int, t0: float) -> EpisodeResult:
     """Continue arm ``r`` from the trunk's state at step ``t`` (where it first rejected) in a forked child."""
-    M = trunk.true.shape[1]
     read_fd, write_fd = os.pipe()
     try:
         pid = _fork()
@@ -169,14 +215,7 @@ def _branch(workcell, policy, obs, action, trunk: StepLog, slack_col: np.ndarray
             os.close(read_fd)
             signal.signal(signal.SIGINT, signal.SIG_IGN)  # the trunk's process handles Ctrl-C
             _die_with_parent()
-            log = StepLog(steps, M, filtered=True)
-            log.copy_prefix(trunk, t)
-            log.slack[:t] = slack_col[:t]
-            try:
-                success = continue_episode(workcell, policy, obs, log, t, steps, r.runtime_filter, seen, action=action)
-                rec = log.to_record(seed, success, bias, r.runtime_filter.gain, time.perf_counter() - t0, inherited_steps=t)
-            except SimulationError as exc:
-                rec = EpisodeRecord.failed(seed, str(exc), M, time.perf_counter() - t0)
+            rec = _finish(workcell, policy, obs, action, trunk, slack_col, t, steps, r, seen, bias, seed, t0)
             data = memoryview(pickle.dumps(rec, protocol=pickle.HIGHEST_PROTOCOL))
             while data:
                 data = data[os.write(write_fd, data):]

@@ -9,7 +9,9 @@ each control step without touching the filter or the store.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Iterator
 
 import numpy as np
 
@@ -69,6 +71,8 @@ class Workcell:
         self._geometry: MujocoGeometry | None = None
         self.lean = None  # the LeanStepper of the current episode (backend "lean"), built at reset
         self.t = 0
+        self._saved = None  # MjData that holds the state :meth:`restoring` puts back (made at first use)
+        self._saving = False
 
     @property
     def action_dim(self) -> int:
@@ -136,6 +140,52 @@ class Workcell:
         mujoco.mj_getState(m, d, state, mujoco.mjtState.mjSTATE_INTEGRATION)
         return state
 
+    @property
+    def can_restore(self) -> bool:
+        """Whether :meth:`restoring` can put this workcell back exactly (the lean backend, after reset).
+
+        On the lean backend everything a control step reads or writes is the
+        MjData, the lean controller's state and two counters. robosuite's own
+        ``env.step`` also updates its controllers, interpolators and
+        observable buffers, which are not captured, so that backend branches
+        by fork instead (:mod:`twoterm_cli.sharing`).
+        """
+        return self.lean is not None and self._geometry is not None
+
+    @contextmanager
+    def restoring(self) -> Iterator[None]:
+        """Run the body, then put the simulation back exactly as it was on entry.
+
+        Restored: every field of the MjData (``mj_copyData``: the integration
+        state and warm start, and also the derived kinematics, contacts and
+        constraint arrays that the next observation, success test and
+        geometry read), the lean controller's goal and gripper state,
+        robosuite's step counters, this workcell's step count, and the
+        geometry's scratch poses. Not nested; the policy's state is the
+        caller's to save (:mod:`twoterm_cli.sharing` does).
+        """
+        import mujoco
+
+        if not self.can_restore:
+            raise RuntimeError("restoring needs the lean backend after reset; the robosuite backend branches by fork")
+        if self._saving:
+            raise RuntimeError("Workcell.restoring does not nest")
+        m, d = self.sim.model._model, self.sim.data._data
+        if self._saved is None:
+            self._saved = mujoco.MjData(m)
+        mujoco.mj_copyData(self._saved, m, d)
+        lean, env = self.lean, self.env
+        ctrl, counters = lean.get_state(), (self.t, env.timestep, env.cur_time)
+        self._saving = True
+        try:
+            yield
+        finally:
+            self._saving = False
+            mujoco.mj_copyData(d, m, self._saved)
+            lean.set_state(ctrl)
+            self.t, env.timestep, env.cur_time = counters
+            self._geometry.sync()
+
     def payload_half_extents(self) -> tuple[float, float]:
         """Return (min, max) over yaw of the payload's half-extent along a horizontal axis (metres).
 
@@ -160,4 +210,5 @@ class Workcell:
         return half_extent_range(np.concatenate(pts))
 
     def close(self) -> None:
+        self._saved = None
         self.env.close()
