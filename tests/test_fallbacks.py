@@ -284,3 +284,25 @@ def test_multi_module_floor_catches_other_pair():
     _, comp = RuntimeFilter(Composite(0.02, 0.01), hold()).step(a, world)
     assert not conj.rejected and comp.rejected
     assert comp.queries == 2 * (3 * 2 * 2)  # the forecast, then hold's forecast of the zero command
+
+
+def test_filters_with_one_forecast_share_it_and_get_their_own_slack():
+    """The trunk computes one forecast per step for arms whose oracles have one key (tests/test_sharing.py uses it)."""
+    from conftest import pair_world
+
+    from twoterm_cli.filter import RuntimeFilter, hold
+    from twoterm_cli.filter.predicates import Composite, Conjunctive, TwoSite
+
+    world = pair_world((0.0, 0.0, 0.06))
+    filters = [RuntimeFilter(p, hold()) for p in (Conjunctive(0.01), Conjunctive(0.03), TwoSite(0.02), Composite(0.02, 0.005))]
+    other = RuntimeFilter(Conjunctive(0.01), hold(), horizon=5)
+    oracles = [f.oracle(world) for f in filters]
+    assert len({o.forecast_key for o in oracles}) == 1
+    assert other.oracle(world).forecast_key != oracles[0].forecast_key
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        a = rng.uniform(-1, 1, 7)
+        values = oracles[0].forecast(a[None, :3])
+        got = [float(o.slacks_of(values)[0]) for o in oracles]
+        assert got == [f.slack(a, world) for f in filters]
+        assert len(set(got)) > 1  # the margins differ, so do the slacks

@@ -53,6 +53,7 @@ import numpy as np
 from .control import FORECAST_GAIN_M
 from .episodes import EpisodeResult, Occupancy, StepLog, continue_episode, seen_geometry, start_episode
 from .filter import RuntimeFilter
+from .filter._validate import action as _validate_action
 from .records import EpisodeRecord
 from .sensing import SensingNoise
 from .workcells.env import SimulationError, Workcell
@@ -137,13 +138,22 @@ def run_shared(workcell: Workcell, policy, seed: int, runs: list[ArmRun], instru
     counts = {r.key: r.occupancy.counter() for r in unfiltered if r.occupancy is not None}
     geo, obs, success = workcell.geometry, start.obs, False
     branch = _branch_here if branch_mode(workcell, policy) == "restore" else _branch
+    # Pending arms whose forecasts ask the same geometry the same query (margins of one
+    # predicate family, fallbacks of one predicate) share one forecast per step: the slack
+    # each computes from it is what RuntimeFilter.slack would return.
+    oracles = {r.key: r.runtime_filter.oracle(seen[r.key]) for r in pending}
     try:
         for t in range(steps):
             action = np.asarray(policy.act(obs), dtype=float)
             trunk.scene(t, obs, geo, action)
-            still = []
+            still, forecasts = [], {}
+            u = _validate_action(action)[None, :3] if pending else None
             for r in pending:
-                s = r.runtime_filter.slack(action, seen[r.key])
+                o = oracles[r.key]
+                values = forecasts.get(o.forecast_key)
+                if values is None:
+                    values = forecasts[o.forecast_key] = o.forecast(u)
+                s = float(o.slacks_of(values)[0])
                 if s > 0.0:
                     slack[r.key][t] = s
                     still.append(r)

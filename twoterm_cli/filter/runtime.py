@@ -59,12 +59,25 @@ class _Oracle:
         return s
 
     def __call__(self, translations: np.ndarray) -> np.ndarray:
+        return self.slacks_of(self.forecast(translations))
+
+    @property
+    def forecast_key(self) -> tuple:
+        """What :meth:`forecast` depends on besides the translations: oracles with equal keys forecast alike."""
+        return (id(self.geometry), self._query, self.horizon, self.gain.tobytes(), self.limit)
+
+    def forecast(self, translations: np.ndarray) -> np.ndarray:
+        """Return the geometry's values (C * H, ...) for the forecast of each of ``translations`` (C, 3)."""
         u = self.clip(translations)
         c = u.shape[0]
         # Same arithmetic as forecast.displacements, inlined: this is the per-step hot path.
         step = np.where(u > 0.0, self._pos, self._neg) * u
         offsets = (self._k[None, :, None] * step[:, None, :]).reshape(c * self.horizon, 3)
-        return self._slacks(self._values(offsets), c, self.horizon)
+        return self._values(offsets)
+
+    def slacks_of(self, values: np.ndarray) -> np.ndarray:
+        """Return the (C,) slacks of values from :meth:`forecast` (of this oracle or one with the same key)."""
+        return self._slacks(values, values.shape[0] // self.horizon, self.horizon)
 
     def current(self) -> float:
         return float(self._slacks(self._values(np.zeros((1, 3))), 1, 1)[0])
