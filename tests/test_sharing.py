@@ -60,15 +60,46 @@ def test_shared_equals_from_scratch(monkeypatch):
                     got = shared[k].record
                     _same(got, alone[seed, k], (mode, seed, k))
                     if a.filtered:
+                        # It rides the trunk until its first rejection, so it cannot lead a group before it.
+                        first = int(got.rejected.argmax()) if got.rejected.any() else got.steps
+                        assert first <= got.inherited_steps, (mode, seed, k)
                         if got.inherited_steps == got.steps:
                             inherited_all += 1
-                            assert not got.rejected.any()
                         else:
                             branched += 1
-                            assert got.rejected[got.inherited_steps] and not got.rejected[:got.inherited_steps].any()
                     else:
                         assert got.inherited_steps == 0
             assert branched >= 4 and inherited_all >= 2, mode  # both paths were exercised
+    finally:
+        wc.close()
+
+
+@pytest.mark.slow
+def test_arms_that_execute_the_same_actions_ride_one_branch(monkeypatch):
+    """Conjunctive 20 mm and composite 20/5 mm first reject at one step and retreat alike until the floor binds:
+    one branch carries both (each with its own decisions), then splits; every record is its from-scratch episode."""
+    from twoterm_cli import sharing
+
+    arms = {"none": ARMS["none"],
+            "conj": ArmConfig("frontier_bench", "scripted", "conjunctive", 0.02, None, "retreat"),
+            "floor": ArmConfig("frontier_bench", "scripted", "composite", 0.02, 0.005, "retreat")}
+    wc = Workcell(load("frontier_bench"), backend="lean")
+    pol = make_policy("scripted")
+    try:
+        alone = {k: run_episode(wc, pol, 7, make_filter(a), make_noise(a), max_steps=220).record for k, a in arms.items()}
+        for mode in ("restore", "fork"):
+            monkeypatch.setattr(sharing, "branch_mode", lambda w, p, mode=mode: mode)
+            runs = [ArmRun(k, make_filter(a), make_noise(a)) for k, a in arms.items()]
+            got = {k: r.record for k, r in run_shared(wc, pol, 7, runs, max_steps=220).items()}
+            for k in arms:
+                _same(got[k], alone[k], (mode, k))
+            conj, floor = got["conj"], got["floor"]
+            first = int(floor.rejected.argmax())
+            assert conj.rejected[first] and conj.inherited_steps == first  # the branch's leader
+            # The rider rejected with it, for several steps, before their actions parted.
+            assert first < floor.inherited_steps < floor.steps and floor.rejected[first:floor.inherited_steps].sum() >= 3
+            np.testing.assert_array_equal(conj.exec[:floor.inherited_steps], floor.exec[:floor.inherited_steps])
+            assert not np.array_equal(conj.exec[floor.inherited_steps], floor.exec[floor.inherited_steps])
     finally:
         wc.close()
 
@@ -141,10 +172,17 @@ def test_restoring_puts_back_every_field_and_repeats_exactly():
                     np.testing.assert_array_equal(u, v)
             else:
                 np.testing.assert_array_equal(x, y)
-        with pytest.raises(RuntimeError, match="nest"):
+        with wc.restoring():  # levels nest: a branch of a branch
+            roll(obs, 5)
+            middle = snapshot()
             with wc.restoring():
-                with wc.restoring():
-                    pass
+                roll(obs, 7)
+            for x, y in zip(middle, snapshot()):
+                for u, v in zip(x, y) if isinstance(x, list) else ((x, y),):
+                    np.testing.assert_array_equal(u, v)
+        for x, y in zip(before, snapshot()):
+            for u, v in zip(x, y) if isinstance(x, list) else ((x, y),):
+                np.testing.assert_array_equal(u, v)
     finally:
         wc.close()
     slow = Workcell(load("frontier_bench"))  # robosuite's own stepping: its controllers are not captured

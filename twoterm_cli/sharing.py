@@ -1,13 +1,22 @@
-"""Counterfactual prefix sharing: one unfiltered trunk per seed, each filtered arm branched at its first rejection.
+"""Counterfactual prefix sharing: one unfiltered trunk per seed, each filtered arm branched where it diverges.
 
 Arms of one command share seeds, and a filtered arm's episode is identical
-to the unfiltered one until its filter first rejects a command. So the
-trunk runs the unfiltered episode once and, at every step, asks every
-pending arm's filter for its slack on that state (its own predicate, margin,
+to the unfiltered one until its filter first changes a command. So the
+trunk runs the unfiltered episode once and, at every step, asks every arm
+riding on it for its decision on that state (its own predicate, margin,
 horizon and sensing bias). An arm that never rejects inherits the trunk with
-its own slack column. An arm whose first rejection is at step k continues
-from the trunk's state at step k, with its filter active, and the trunk
-then goes on from that same state.
+its own slack column.
+
+The same holds between filtered arms: two arms whose filters execute the
+same action (bit for bit) at every step so far are at the same state, and
+so are conjunctive 20 mm and composite 20/5 mm through a retreat as long as
+the 5 mm floor does not bind. So a run is a tree of *groups*: the arms of a
+group ride one simulation, each recording its own decision columns, and at
+a step where their executed actions differ the group splits by executed
+action. The class of the group's first arm goes on in place; every other
+class continues from that step's state as a group of its own, led by its
+first arm, and may split again. Each distinct executed-action prefix is
+simulated once.
 
 How a branch gets the state at step k (everything that decides the future):
 
@@ -25,17 +34,19 @@ How a branch gets the state at step k (everything that decides the future):
   interpolators and observable buffers; a child made by ``os.fork()`` has
   all of it, exactly, by construction, where an explicit snapshot would have
   to name every piece of robosuite's internals and stay right as they
-  change. The trunk waits for each child, so one process runs at a time and
-  memory stays one copy-on-write child deep. POSIX only.
+  change. The parent waits for each child, so one process runs at a time
+  and memory stays one copy-on-write child per level of the tree. POSIX only.
 
 Either way only state-only episodes share: a GL or CUDA context neither
 survives a fork nor is part of a restorable state, so policies that need
 camera images run every arm from scratch (:func:`can_share`).
 
 The result is bit-identical to running every arm from scratch (every stored
-column but wall-clock time): the trunk executes the same actions the
-filtered arm would have executed while it admitted them, and the child
-continues through the same step function, :func:`episodes.continue_episode`.
+column but wall-clock time and the inherited-step count): each arm's filter
+decides on the very state it would have reached alone, and a group only
+executes an action that every one of its arms executes. An arm's
+``inherited_steps`` counts the steps of its record simulated before it led
+a group (all of them for an arm that only ever rode).
 """
 
 from __future__ import annotations
@@ -51,8 +62,9 @@ from typing import Hashable
 import numpy as np
 
 from .control import FORECAST_GAIN_M
-from .episodes import EpisodeResult, Occupancy, StepLog, continue_episode, seen_geometry, start_episode
+from .episodes import EpisodeResult, Occupancy, StepLog, seen_geometry, start_episode
 from .filter import RuntimeFilter
+from .filter.runtime import Decision
 from .filter._validate import action as _validate_action
 from .records import EpisodeRecord
 from .sensing import SensingNoise
@@ -109,110 +121,144 @@ def can_share(policy) -> bool:
 
 def run_shared(workcell: Workcell, policy, seed: int, runs: list[ArmRun], instruction: str | None = None,
                max_steps: int | None = None) -> dict[Hashable, EpisodeResult]:
-    """Return every arm's episode at ``seed``, simulating the shared prefix once.
+    """Return every arm's episode at ``seed``, simulating each distinct prefix once.
 
-    ``runs`` may hold any number of unfiltered arms (they are the trunk) and
-    filtered arms; all must share the workcell, policy and step cap.
+    ``runs`` may hold any number of unfiltered arms (they lead the trunk)
+    and filtered arms; all must share the workcell, policy and step cap.
     """
     t0 = time.perf_counter()
     M = len(workcell.spec.modules)
     results: dict[Hashable, EpisodeResult] = {}
-
-    def failed(keys, exc):
-        for k in keys:
-            results[k] = EpisodeResult(EpisodeRecord.failed(seed, str(exc), M, time.perf_counter() - t0))
-
     try:
         start = start_episode(workcell, policy, seed, instruction, max_steps)
     except SimulationError as exc:
-        failed([r.key for r in runs], exc)
+        for r in runs:
+            results[r.key] = EpisodeResult(EpisodeRecord.failed(seed, str(exc), M, time.perf_counter() - t0))
         return results
     steps = start.steps
-    seen, bias = {}, {}
-    for r in runs:
-        seen[r.key], bias[r.key] = seen_geometry(workcell, r.noise, seed)
-    trunk = StepLog(steps, M, filtered=False)
-    pending = [r for r in runs if r.runtime_filter is not None]
-    unfiltered = [r for r in runs if r.runtime_filter is None]
-    slack = {r.key: np.full(steps, np.nan) for r in pending}
-    counts = {r.key: r.occupancy.counter() for r in unfiltered if r.occupancy is not None}
-    geo, obs, success = workcell.geometry, start.obs, False
-    branch = _branch_here if branch_mode(workcell, policy) == "restore" else _branch
-    # Pending arms whose forecasts ask the same geometry the same query (margins of one
-    # predicate family, fallbacks of one predicate) share one forecast per step: the slack
-    # each computes from it is what RuntimeFilter.slack would return.
-    oracles = {r.key: r.runtime_filter.oracle(seen[r.key]) for r in pending}
-    try:
-        for t in range(steps):
-            action = np.asarray(policy.act(obs), dtype=float)
-            trunk.scene(t, obs, geo, action)
-            still, forecasts = [], {}
-            u = _validate_action(action)[None, :3] if pending else None
-            for r in pending:
-                o = oracles[r.key]
-                values = forecasts.get(o.forecast_key)
-                if values is None:
-                    values = forecasts[o.forecast_key] = o.forecast(u)
-                s = float(o.slacks_of(values)[0])
-                if s > 0.0:
-                    slack[r.key][t] = s
-                    still.append(r)
-                else:
-                    results[r.key] = branch(workcell, policy, obs, action, trunk, slack[r.key], t, steps, r,
-                                             seen[r.key], bias[r.key], seed, t0)
-            pending = still
-            trunk.decision(t, action, None)
-            for r in unfiltered:
-                if r.occupancy is not None:
-                    r.occupancy.observe(action, seen[r.key], counts[r.key])
-            obs = workcell.step(action)
-            if workcell.success():
-                success = True
-                break
-    except SimulationError as exc:
-        failed([r.key for r in unfiltered + pending], exc)
-        return results
-    wall = time.perf_counter() - t0
-    for r in unfiltered:
-        results[r.key] = EpisodeResult(trunk.to_record(seed, success, bias[r.key], FORECAST_GAIN_M, wall, counts.get(r.key)))
-    for r in pending:  # never rejected: the trunk is their episode
-        log = StepLog(steps, M, filtered=True)
-        log.copy_prefix(trunk, trunk.n)
-        log.slack[:trunk.n] = slack[r.key][:trunk.n]
-        results[r.key] = EpisodeResult(log.to_record(seed, success, bias[r.key], r.runtime_filter.gain, wall,
-                                                     inherited_steps=trunk.n))
+    members = []
+    for r in sorted(runs, key=lambda r: r.runtime_filter is not None):  # an unfiltered arm leads the trunk
+        seen, bias = seen_geometry(workcell, r.noise, seed)
+        members.append(_Member(r, seen, bias, steps, M))
+    members[0].led_from = 0
+    run = _Run(workcell, policy, seed, steps, M, t0, results, branch_mode(workcell, policy))
+    run.follow(members, StepLog(steps, M, filtered=False), 0, start.obs)
     return results
 
 
-def _finish(workcell, policy, obs, action, trunk: StepLog, slack_col: np.ndarray, t: int, steps: int, r: ArmRun,
-            seen, bias, seed: int, t0: float) -> EpisodeRecord:
-    """Run arm ``r`` on from the live state at step ``t`` (its first rejection, of ``action``); return its record."""
-    M = trunk.true.shape[1]
-    log = StepLog(steps, M, filtered=True)
-    log.copy_prefix(trunk, t)
-    log.slack[:t] = slack_col[:t]
-    try:
-        success = continue_episode(workcell, policy, obs, log, t, steps, r.runtime_filter, seen, action=action)
-        return log.to_record(seed, success, bias, r.runtime_filter.gain, time.perf_counter() - t0, inherited_steps=t)
-    except SimulationError as exc:
-        return EpisodeRecord.failed(seed, str(exc), M, time.perf_counter() - t0)
+class _Member:
+    """One arm in a group: its filter, what it sees, and its own record of decisions."""
+
+    __slots__ = ("run", "seen", "bias", "oracle", "log", "counts", "led_from")
+
+    def __init__(self, run: ArmRun, seen, bias, steps: int, modules: int):
+        self.run, self.seen, self.bias = run, seen, bias
+        f = run.runtime_filter
+        self.oracle = f.oracle(seen) if f is not None else None
+        self.log = StepLog(steps, modules, filtered=f is not None)  # decision and exec columns; the scene is the group's
+        self.counts = run.occupancy.counter() if run.occupancy is not None else None
+        self.led_from: int | None = None  # the step from which this arm led a group (simulated steps)
+
+    def decide(self, action: np.ndarray, u: np.ndarray, forecasts: dict):
+        """Return (executed action, decision) of this arm's filter for the policy's ``action`` (``u``: its translation)."""
+        f = self.run.runtime_filter
+        if f is None:
+            return action, None
+        # Arms whose oracles forecast alike (same geometry, query, horizon, gain: the margins of
+        # one predicate family, the fallbacks of one predicate) share one forecast per step; the
+        # slack each computes from it is what RuntimeFilter.step computes first.
+        o = self.oracle
+        values = forecasts.get(o.forecast_key)
+        if values is None:
+            values = forecasts[o.forecast_key] = o.forecast(u)
+        s = float(o.slacks_of(values)[0])
+        if s > 0.0:  # admitted: RuntimeFilter.step executes a copy of the command, the same bytes
+            return action, Decision(False, s, None, None, 0)
+        return f.step(action, self.seen)
 
 
-def _branch_here(workcell, policy, obs, action, trunk: StepLog, slack_col: np.ndarray, t: int, steps: int, r: ArmRun,
-                 seen, bias, seed: int, t0: float) -> EpisodeResult:
-    """Continue arm ``r`` from the trunk's state at step ``t`` in this process, then put that state back."""
-    # The policy has already acted at step t; its state after that act is what the branch and the trunk go on from.
-    saved = copy.deepcopy(policy.get_state())
-    try:
-        with workcell.restoring():
-            return EpisodeResult(_finish(workcell, policy, obs, action, trunk, slack_col, t, steps, r, seen, bias, seed, t0))
-    finally:
-        policy.set_state(copy.deepcopy(saved))
+class _Run:
+    """One seed's tree of groups: each group simulates one executed-action prefix for the arms that share it."""
+
+    def __init__(self, workcell, policy, seed, steps, M, t0, results, mode):
+        self.workcell, self.policy, self.seed, self.steps, self.M, self.t0 = workcell, policy, seed, steps, M, t0
+        self.results, self.mode = results, mode
+
+    def follow(self, members: list[_Member], scene: StepLog, t: int, obs, executed: np.ndarray | None = None) -> None:
+        """Run ``members`` (at one state, the scene recorded up to ``t``) to the end of the episode.
+
+        With ``executed``, step ``t`` is already decided for every member
+        (the split that made this group): it only remains to execute it.
+        """
+        wc, policy, geo = self.workcell, self.policy, self.workcell.geometry
+        success = False
+        filtered = any(m.run.runtime_filter is not None for m in members)
+        try:
+            for t in range(t, self.steps):
+                if executed is None:
+                    action = np.asarray(policy.act(obs), dtype=float)
+                    scene.scene(t, obs, geo, action)
+                    u = _validate_action(action)[None, :3] if filtered else None  # as RuntimeFilter.step validates
+                    forecasts, classes = {}, {}
+                    for m in members:
+                        ex, dec = m.decide(action, u, forecasts)
+                        m.log.decision(t, ex, dec)
+                        if m.counts is not None:
+                            m.run.occupancy.observe(action, m.seen, m.counts)
+                        classes.setdefault(ex.tobytes(), (ex, []))[1].append(m)
+                    ex, members = classes.pop(next(iter(classes)))  # the first arm's class goes on here
+                    if classes:
+                        filtered = any(m.run.runtime_filter is not None for m in members)
+                    for other_ex, group in classes.values():
+                        group[0].led_from = t
+                        self.branch(group, scene, t, obs, other_ex)
+                    executed = ex
+                scene.n = t + 1
+                obs = wc.step(executed)
+                executed = None
+                if wc.success():
+                    success = True
+                    break
+        except SimulationError as exc:
+            for m in members:
+                self.results[m.run.key] = EpisodeResult(
+                    EpisodeRecord.failed(self.seed, str(exc), self.M, time.perf_counter() - self.t0))
+            return
+        wall = time.perf_counter() - self.t0
+        n = scene.n
+        for m in members:
+            log, f = m.log, m.run.runtime_filter
+            for name in ("pos", "true", "contact", "cmd"):
+                getattr(log, name)[:n] = getattr(scene, name)[:n]
+            gain = f.gain if f is not None else FORECAST_GAIN_M
+            inherited = n if m.led_from is None else m.led_from
+            self.results[m.run.key] = EpisodeResult(log.to_record(
+                self.seed, success, m.bias, gain, wall, m.counts, inherited_steps=inherited))
+
+    def branch(self, group: list[_Member], scene: StepLog, t: int, obs, executed: np.ndarray) -> None:
+        """Run ``group`` from the live state at step ``t`` (decided, to execute ``executed``), leaving that state as found."""
+        sub = StepLog(self.steps, self.M, filtered=False)
+        sub.copy_prefix(scene, t + 1)
+        if self.mode == "restore":
+            # The policy has already acted at step t; its state after that act is what both sides go on from.
+            saved = copy.deepcopy(self.policy.get_state())
+            try:
+                with self.workcell.restoring():
+                    self.follow(group, sub, t, obs, executed)
+            finally:
+                self.policy.set_state(copy.deepcopy(saved))
+            return
+        got = _in_child(lambda: self._child(group, sub, t, obs, executed), self.seed, t)
+        self.results.update(got)
+
+    def _child(self, group, sub, t, obs, executed) -> dict:
+        self.results = {}
+        self.follow(group, sub, t, obs, executed)
+        return self.results
 
 
-def _branch(workcell, policy, obs, action, trunk: StepLog, slack_col: np.ndarray, t: int, steps: int, r: ArmRun,
-            seen, bias, seed: int, t0: float) -> EpisodeResult:
-    """Continue arm ``r`` from the trunk's state at step ``t`` (where it first rejected) in a forked child."""
+def _in_child(work, seed: int, t: int) -> dict:
+    """Return ``work()`` computed in a forked child (its whole world copied at this moment)."""
     read_fd, write_fd = os.pipe()
     try:
         pid = _fork()
@@ -220,16 +266,15 @@ def _branch(workcell, policy, obs, action, trunk: StepLog, slack_col: np.ndarray
         os.close(read_fd)
         os.close(write_fd)
         raise
-    if pid == 0:  # the child: finish the arm's episode, hand it back, never return
+    if pid == 0:  # the child: do the work, hand back its result, never return
         try:
             os.close(read_fd)
             signal.signal(signal.SIGINT, signal.SIG_IGN)  # the trunk's process handles Ctrl-C
             _die_with_parent()
-            rec = _finish(workcell, policy, obs, action, trunk, slack_col, t, steps, r, seen, bias, seed, t0)
-            data = memoryview(pickle.dumps(rec, protocol=pickle.HIGHEST_PROTOCOL))
+            data = memoryview(pickle.dumps(work(), protocol=pickle.HIGHEST_PROTOCOL))
             while data:
                 data = data[os.write(write_fd, data):]
-        except BaseException:  # noqa: BLE001 - the parent sees the missing record and says so
+        except BaseException:  # noqa: BLE001 - the parent sees the missing result and says so
             pass
         finally:
             os._exit(0)
@@ -249,7 +294,7 @@ def _branch(workcell, policy, obs, action, trunk: StepLog, slack_col: np.ndarray
         os.waitpid(pid, 0)
     if not chunks:
         raise BranchFailed(f"seed {seed}: the branch process for an arm died at step {t}")
-    return EpisodeResult(pickle.loads(b"".join(chunks)))
+    return pickle.loads(b"".join(chunks))
 
 
 def _die_with_parent() -> None:

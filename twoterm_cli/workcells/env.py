@@ -71,8 +71,8 @@ class Workcell:
         self._geometry: MujocoGeometry | None = None
         self.lean = None  # the LeanStepper of the current episode (backend "lean"), built at reset
         self.t = 0
-        self._saved = None  # MjData that holds the state :meth:`restoring` puts back (made at first use)
-        self._saving = False
+        self._saved: list = []  # one MjData per level of :meth:`restoring`, made at first use and kept
+        self._depth = 0
 
     @property
     def action_dim(self) -> int:
@@ -161,27 +161,27 @@ class Workcell:
         constraint arrays that the next observation, success test and
         geometry read), the lean controller's goal and gripper state,
         robosuite's step counters, this workcell's step count, and the
-        geometry's scratch poses. Not nested; the policy's state is the
-        caller's to save (:mod:`twoterm_cli.sharing` does).
+        geometry's scratch poses. Levels nest (a branch of a branch); the
+        policy's state is the caller's to save (:mod:`twoterm_cli.sharing` does).
         """
         import mujoco
 
         if not self.can_restore:
             raise RuntimeError("restoring needs the lean backend after reset; the robosuite backend branches by fork")
-        if self._saving:
-            raise RuntimeError("Workcell.restoring does not nest")
         m, d = self.sim.model._model, self.sim.data._data
-        if self._saved is None:
-            self._saved = mujoco.MjData(m)
-        mujoco.mj_copyData(self._saved, m, d)
+        level = self._depth
+        if level == len(self._saved):
+            self._saved.append(mujoco.MjData(m))
+        saved = self._saved[level]
+        mujoco.mj_copyData(saved, m, d)
         lean, env = self.lean, self.env
         ctrl, counters = lean.get_state(), (self.t, env.timestep, env.cur_time)
-        self._saving = True
+        self._depth += 1
         try:
             yield
         finally:
-            self._saving = False
-            mujoco.mj_copyData(d, m, self._saved)
+            self._depth -= 1
+            mujoco.mj_copyData(d, m, saved)
             lean.set_state(ctrl)
             self.t, env.timestep, env.cur_time = counters
             self._geometry.sync()
@@ -210,5 +210,5 @@ class Workcell:
         return half_extent_range(np.concatenate(pts))
 
     def close(self) -> None:
-        self._saved = None
+        self._saved.clear()
         self.env.close()
