@@ -36,8 +36,9 @@ class SeedTask:
 
     The arms hold everything that decides their episodes; they must agree on
     :meth:`ArmConfig.trunk_key` (workcell, policy, step cap, backend). With
-    ``share`` the unfiltered prefix is simulated once and each filtered arm
-    branches at its first rejection (:mod:`twoterm_cli.sharing`); without it,
+    ``share`` each distinct prefix of executed actions is simulated once: the
+    unfiltered trunk, and branches where arms' actions part
+    (:mod:`twoterm_cli.sharing`); without it,
     or where branching cannot be exact, every arm runs from scratch. Both give
     the same records.
     """

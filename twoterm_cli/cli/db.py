@@ -47,4 +47,4 @@ def info(db: DbOption = None) -> None:
     steps = d.rows.get("steps")
     if d.steps_inherited and steps:
         say(f"steps: {steps} stored, of which {d.steps_inherited} ({100 * d.steps_inherited / steps:.0f}%) were "
-            "inherited from a shared unfiltered trunk rather than simulated")
+            "inherited from a shared trunk or branch rather than simulated again")

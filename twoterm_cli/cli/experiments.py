@@ -133,7 +133,7 @@ _SHARED = [
     ("max_steps", Annotated[Optional[int], _opt("--max-steps", metavar="N", show_default="the workcell's own",
                                                 help="Cap on control steps per episode.")], None),
     ("backend", Annotated[str, _opt("--backend", metavar="NAME", help="Stepping path: auto (lean for state-only policies), lean or robosuite.")], "auto"),
-    ("no_share", Annotated[bool, _opt("--no-share", help="Run every arm from scratch instead of branching a shared unfiltered trunk (same results, slower).")], False),
+    ("no_share", Annotated[bool, _opt("--no-share", help="Run every arm from scratch instead of sharing the steps arms have in common (same results, slower).")], False),
     ("unnorm_key", Annotated[Optional[str], _opt("--unnorm-key", metavar="KEY", help="OpenVLA: action un-normalisation key, e.g. libero_object.")], None),
     ("instruction", Annotated[Optional[str], _opt("--instruction", metavar="TEXT", show_default="the workcell's", help="Task instruction.")], None),
     ("trust_remote_code", Annotated[bool, _opt("--trust-remote-code", help="OpenVLA: allow the checkpoint's own model code to run.")], False),
