@@ -68,7 +68,7 @@ def main() -> None:
     # the wall time is the honest figure (the trunk waits for each child).
     simulated = steps["stored"] - steps["inherited"]
     print(f"{len(arms)} arms x {args.episodes} seeds on {args.workcell} ({args.backend} backend), one process")
-    print(f"steps stored: {steps['stored']}, inherited from the trunk: {steps['inherited']} "
+    print(f"steps stored: {steps['stored']}, inherited from a shared trunk or branch: {steps['inherited']} "
           f"({100 * steps['inherited'] / steps['stored']:.0f}%), simulated: {simulated}")
     print(f"from scratch: {wall[False]:.1f} s wall, {cpu[False]:.1f} s CPU")
     print(f"shared:       {wall[True]:.1f} s wall")
