@@ -4,8 +4,9 @@ Each control step reads as the paper's protocol: the policy proposes u, the
 filter forecasts it and admits it or runs its fallback, the workcell steps,
 and the step is scored on true geometry. :class:`StepLog` holds the per-step
 record; :func:`run_episode` runs one arm from scratch, and
-:mod:`twoterm_cli.sharing` runs many arms of one seed from a shared trunk
-with the same step function.
+:mod:`twoterm_cli.sharing` runs many arms of one seed, each distinct prefix
+once, through the same StepLog and filter calls in the same order (its
+tests compare the two, column by column).
 """
 
 from __future__ import annotations

@@ -64,7 +64,6 @@ import numpy as np
 from .control import FORECAST_GAIN_M
 from .episodes import EpisodeResult, Occupancy, StepLog, seen_geometry, start_episode
 from .filter import RuntimeFilter
-from .filter.runtime import Decision
 from .filter._validate import action as _validate_action
 from .records import EpisodeRecord
 from .sensing import SensingNoise
@@ -166,15 +165,12 @@ class _Member:
             return action, None
         # Arms whose oracles forecast alike (same geometry, query, horizon, gain: the margins of
         # one predicate family, the fallbacks of one predicate) share one forecast per step; the
-        # slack each computes from it is what RuntimeFilter.step computes first.
+        # slack each computes from it is what RuntimeFilter.step would compute first.
         o = self.oracle
         values = forecasts.get(o.forecast_key)
         if values is None:
             values = forecasts[o.forecast_key] = o.forecast(u)
-        s = float(o.slacks_of(values)[0])
-        if s > 0.0:  # admitted: RuntimeFilter.step executes a copy of the command, the same bytes
-            return action, Decision(False, s, None, None, 0)
-        return f.step(action, self.seen)
+        return f.step(action, self.seen, slack=float(o.slacks_of(values)[0]))
 
 
 class _Run:

@@ -127,11 +127,18 @@ class RuntimeFilter:
         a = _validate.action(action)
         return float(self.oracle(geometry)(a[None, :3])[0])
 
-    def step(self, action: np.ndarray, geometry: Geometry) -> tuple[np.ndarray, Decision]:
-        """Return the executed action and the decision for the policy's ``action`` at this step."""
+    def step(self, action: np.ndarray, geometry: Geometry, slack: float | None = None) -> tuple[np.ndarray, Decision]:
+        """Return the executed action and the decision for the policy's ``action`` at this step.
+
+        ``slack``: the forecast slack of ``action`` when the caller already
+        has it from this filter's forecast on ``geometry`` (prefix sharing
+        computes one forecast for several arms); it is not counted in
+        ``Decision.queries`` then.
+        """
         a = _validate.action(action)
         oracle = self.oracle(geometry)
-        slack = float(oracle(a[None, :3])[0])
+        if slack is None:
+            slack = float(oracle(a[None, :3])[0])
         if slack > 0.0:
             return a.copy(), Decision(False, slack, None, None, oracle.queries)
         executed, record = self.fallback(a, oracle, slack)
