@@ -136,11 +136,12 @@ class RuntimeFilter:
         ``Decision.queries`` then.
         """
         a = _validate.action(action)
-        oracle = self.oracle(geometry)
-        if slack is None:
+        oracle = None if slack is not None else self.oracle(geometry)  # an admitted, given slack needs none
+        if oracle is not None:
             slack = float(oracle(a[None, :3])[0])
         if slack > 0.0:
-            return a.copy(), Decision(False, slack, None, None, oracle.queries)
+            return a.copy(), Decision(False, slack, None, None, 0 if oracle is None else oracle.queries)
+        oracle = oracle or self.oracle(geometry)
         executed, record = self.fallback(a, oracle, slack)
         if not record.held:
             u, x = a[:3], executed[:3]
