@@ -136,12 +136,14 @@ class RuntimeFilter:
         ``Decision.queries`` then.
         """
         a = _validate.action(action)
-        oracle = None if slack is not None else self.oracle(geometry)  # an admitted, given slack needs none
-        if oracle is not None:
+        oracle = None  # made only when needed: a given slack that admits needs none
+        if slack is None:
+            oracle = self.oracle(geometry)
             slack = float(oracle(a[None, :3])[0])
         if slack > 0.0:
             return a.copy(), Decision(False, slack, None, None, 0 if oracle is None else oracle.queries)
-        oracle = oracle or self.oracle(geometry)
+        if oracle is None:
+            oracle = self.oracle(geometry)
         executed, record = self.fallback(a, oracle, slack)
         if not record.held:
             u, x = a[:3], executed[:3]
