@@ -5,8 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Mapping
 
-from scipy.stats import binomtest
-from statsmodels.stats.proportion import proportion_confint
+# scipy and statsmodels are imported in the functions that use them: together
+# they take about a second to load, and `twoterm power` needs only scipy.
 
 
 def mcnemar_exact(b: int, c: int) -> float:
@@ -21,6 +21,8 @@ def mcnemar_exact(b: int, c: int) -> float:
     n = b + c
     if n == 0:
         return 1.0
+    from scipy.stats import binomtest
+
     return float(binomtest(min(b, c), n, 0.5, alternative="two-sided").pvalue)
 
 
@@ -28,6 +30,8 @@ def wilson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
     """Return the Wilson score interval (low, high) for k successes in n trials."""
     if n <= 0:
         return (0.0, 1.0)
+    from statsmodels.stats.proportion import proportion_confint
+
     lo, hi = proportion_confint(k, n, alpha=1 - level, method="wilson")
     return float(lo), float(hi)
 

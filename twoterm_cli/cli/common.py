@@ -13,7 +13,7 @@ import contextvars
 import functools
 import sys
 from dataclasses import dataclass
-from typing import Annotated, Callable, Optional
+from typing import TYPE_CHECKING, Annotated, Callable, Optional
 
 import typer
 from rich.console import Console
@@ -21,7 +21,9 @@ from rich.table import Table
 from rich.text import Text
 
 from ..errors import TwotermError
-from ..report.tables import TableData
+
+if TYPE_CHECKING:  # the report package loads scipy and statsmodels; every command imports this module
+    from ..report.tables import TableData
 
 err = Console(stderr=True)
 # Tables go to stdout; when it is a pipe or file, do not squeeze them into 80 columns.

@@ -8,7 +8,6 @@ import typer
 from rich.table import Table
 from rich.text import Text
 
-from ..store import engine as store_engine
 from .common import DbOption, app_db, handles_errors, out, say
 
 app = typer.Typer(help="Create, upgrade and inspect the results database.", no_args_is_help=True)
@@ -20,6 +19,9 @@ def upgrade(
     force: Annotated[bool, typer.Option("--force", help="Add twoterm's tables even to a database that holds other tables.")] = False,
 ) -> None:
     """Migrate the database to this twoterm's schema revision (creating it if new)."""
+    # Imported here, not at the top: the CLI imports this module for --help (docs/architecture.md).
+    from ..store import engine as store_engine
+
     db = app_db(db)
     url = store_engine.database_url(db)
     found = store_engine.probe(url)
@@ -36,6 +38,8 @@ def upgrade(
 @handles_errors
 def info(db: DbOption = None) -> None:
     """Print the database's location, schema revision and row counts per table (it is opened read-only)."""
+    from ..store import engine as store_engine
+
     d = store_engine.describe(app_db(db))
     t = Table(title=Text(d.url), show_header=True)
     t.add_column("table")

@@ -11,10 +11,7 @@ import typer
 from rich.table import Table
 from rich.text import Text
 
-from ..episode_view import load_trace, plot_traces, summary
 from ..errors import InputError
-from ..store import open_store
-from ..store.engine import StoreError, database_url, sqlite_path
 from .common import DbOption, app_db, handles_errors, out, say
 
 
@@ -70,6 +67,11 @@ def episode(
     arm's margin and floor, and the steps where the filter intervened, marked
     by fallback. A step's clearances are taken before that step's action.
     """
+    # Imported here, not at the top: the CLI imports this module for --help (docs/architecture.md).
+    from ..episode_view import load_trace, plot_traces, summary
+    from ..store import open_store
+    from ..store.engine import StoreError, database_url, sqlite_path
+
     if not math.isfinite(allowance) or allowance < 0:
         raise InputError(f"--allowance must be a finite number >= 0 mm, got {allowance:g}")
     db = app_db(db)

@@ -15,16 +15,14 @@ from typing import Annotated, Callable, Iterator, Optional
 
 import typer
 
-from .. import experiments as ex
 from ..errors import InputError
-from ..executor import default_workers
-from ..experiments.commands import pred_needs_margin
 from ..filter import registry
-from ..report import command_tables, load_arms
-from ..store import open_store
 from .common import DbOption, QuietOption, app_db, app_quiet, error_line, handles_errors, out, rich_table, say
 from .progress import RichProgress
 
+# The experiments, the store and the report are imported inside the commands
+# (docs/architecture.md, "Light commands"): --help and every other command
+# import this module, and those packages load MuJoCo, SQLAlchemy and SciPy.
 DEFAULT_MARGINS = "5,10,20,30"
 
 
@@ -104,6 +102,9 @@ class ExperimentOptions:
 
     def settings(self, default_workcells: tuple[str, ...] = ("frontier_bench",)) -> ex.Settings:
         """Return the library's settings for these options."""
+        from .. import experiments as ex
+        from ..executor import default_workers
+
         opts = tuple((k, v) for k, v in (("unnorm_key", self.unnorm_key), ("instruction", self.instruction),
                                          ("trust_remote_code", self.trust_remote_code or None),
                                          ("center_crop", self.center_crop or None)) if v is not None)
@@ -172,6 +173,8 @@ def experiment_options(fn: Callable | None = None, *, exclude: tuple[str, ...] =
 
 def _execute(store, command: str, run, opts: ExperimentOptions):
     """Run ``run(progress)`` under a progress display; Ctrl-C or SIGTERM saves what finished and exits 130/143."""
+    from .. import experiments as ex
+
     with _sigterm_as_interrupt() as seen:
         try:
             with RichProgress(opts.quiet) as prog:
@@ -183,6 +186,8 @@ def _execute(store, command: str, run, opts: ExperimentOptions):
 
 
 def _print_results(store, command: str, arm_ids: list[int], settings: ex.Settings, results: list) -> None:
+    from ..report import command_tables, load_arms
+
     arms = load_arms(store, arm_ids=arm_ids, seeds=set(settings.seeds))
     for t in command_tables(command, arms, settings.allowance_m):
         out.print(rich_table(t))
@@ -211,6 +216,9 @@ def _notes(plan: ex.Plan, opts: ExperimentOptions) -> None:
 
 
 def _run(plan: ex.Plan, opts: ExperimentOptions) -> None:
+    from .. import experiments as ex
+    from ..store import open_store
+
     _notes(plan, opts)
     store = open_store(opts.db)
     result = _execute(store, plan.command, lambda prog: ex.run_plan(store, plan, sys.argv[1:], prog), opts)
@@ -221,6 +229,8 @@ def _run(plan: ex.Plan, opts: ExperimentOptions) -> None:
 @experiment_options
 def reach(opts: ExperimentOptions) -> None:
     """Hazard reachability: the unfiltered policy on each workcell; success and tightest simultaneous clearance."""
+    from .. import experiments as ex
+
     _run(ex.reach(opts.settings()), opts)
 
 
@@ -235,6 +245,8 @@ def occupancy(margins: Annotated[str, _opt("--margins", metavar="MM,...", help="
 
     By default on the paper's six fixed benches (72, 50 and 38 mm pairs, at bench height and raised).
     """
+    from .. import experiments as ex
+
     _run(ex.occupancy(opts.settings(_FIXED_BENCHES), parse_mm_list(margins, "--margins")), opts)
 
 
@@ -250,6 +262,10 @@ def frontier(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME",
                                          help="Then add up to K margins, each bisecting the neighbouring margins whose hazard rates differ most, on the same seeds.")] = 0,
              opts: ExperimentOptions = None) -> None:
     """Predicate-margin frontier: one arm per margin plus the unfiltered arm, McNemar p against it."""
+    from .. import experiments as ex
+    from ..experiments.commands import pred_needs_margin
+    from ..store import open_store
+
     if floor is not None and floors is not None:
         raise InputError("give --floor or --floors, not both")
     fl = parse_mm_list(floors, "--floors") if floors else [None if floor is None else floor / 1000.0]
@@ -287,6 +303,9 @@ def fallback(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME",
              search_to_boundary: Annotated[bool, _opt("--search-to-boundary", help="Sampled search: scaled commands reach the boundary instead of half way.")] = False,
              opts: ExperimentOptions = None) -> None:
     """Fallback strategies at a fixed predicate and margin: one arm per fallback plus the unfiltered arm."""
+    from .. import experiments as ex
+    from ..experiments.commands import pred_needs_margin
+
     fbs = [f.strip() for f in fallbacks.split(",") if f.strip()]
     if margin is None and pred_needs_margin(predicate):
         margin = 20.0
@@ -305,6 +324,9 @@ def noise(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME", he
           fallback: Annotated[str, _opt("--fallback", metavar="NAME", help=_FB_HELP)] = "retreat",
           opts: ExperimentOptions = None) -> None:
     """Sensing error: the exact-geometry arm and one arm per standing clearance bias, hazard on true geometry."""
+    from .. import experiments as ex
+    from ..experiments.commands import pred_needs_margin
+
     if margin is None and pred_needs_margin(predicate):
         margin = 10.0
     plan = ex.noise(opts.settings(), predicate, None if margin is None else margin / 1000.0,

@@ -9,7 +9,6 @@ from typing import Annotated, Optional
 import typer
 
 from ..errors import InputError
-from ..store.engine import StoreError, database_url, sqlite_path
 from .common import DbOption, app_db, app_quiet, err, handles_errors, say
 
 
@@ -32,6 +31,9 @@ def render(
     compared with the stored steps first; a mismatch is refused. MuJoCo renders
     with MUJOCO_GL (egl unless set; osmesa for software rendering).
     """
+    # Imported here, not at the top: the CLI imports this module for --help (docs/architecture.md).
+    from ..store.engine import StoreError, database_url, sqlite_path
+
     db = app_db(db)
     if not math.isfinite(allowance) or allowance < 0:
         raise InputError(f"--allowance must be a finite number >= 0 mm, got {allowance:g}")

@@ -9,10 +9,6 @@ from typing import Annotated, Optional
 import typer
 
 from ..errors import InputError
-from ..report import build_report, load_arms
-from ..report.files import ArmSelection, prepare_dir, write_report
-from ..store import open_store
-from ..store.engine import StoreError, database_url, sqlite_path
 from .common import DbOption, app_db, handles_errors, out, rich_table, say
 
 
@@ -29,6 +25,12 @@ def report(
     exclude: Annotated[Optional[str], typer.Option("--exclude", metavar="LIST", help="Figures leave out these arms: arm ids or predicate/fallback names (none: the unfiltered arm).")] = None,
 ) -> None:
     """Print the paper's tables from the database; --out DIR also writes DIR/index.html, Markdown, CSV, LaTeX and figures."""
+    # Imported here, not at the top: the CLI imports this module for --help (docs/architecture.md).
+    from ..report import build_report, load_arms
+    from ..report.files import ArmSelection, prepare_dir, write_report
+    from ..store import open_store
+    from ..store.engine import StoreError, database_url, sqlite_path
+
     db = app_db(db)
     selection = ArmSelection.parse(arms_opt, exclude)
     if allowance is not None and (not math.isfinite(allowance) or allowance < 0):

@@ -9,10 +9,6 @@ from typing import Annotated, Optional
 
 import typer
 
-from .. import experiments as ex
-from ..report import build_report, load_arms
-from ..report.files import prepare_dir, write_report
-from ..store import open_store
 from .common import err, error_line, handles_errors, out, rich_table, say
 from .experiments import ExperimentOptions, _opt, _sigterm_as_interrupt, experiment_options
 from .progress import StudyProgress
@@ -38,6 +34,12 @@ def study(protocol: Annotated[str, typer.Argument(metavar="PROTOCOL", help="A pr
     Arms two experiments share (the same configuration on the same seeds) run once; Ctrl-C saves what
     finished and the same command resumes.
     """
+    # Imported here, not at the top: the CLI imports this module for --help (docs/architecture.md).
+    from .. import experiments as ex
+    from ..report import build_report, load_arms
+    from ..report.files import prepare_dir, write_report
+    from ..store import open_store
+
     proto = ex.load_protocol(protocol)
     plan = ex.plan_study(proto, opts.settings(), episodes)
     if dry_run:

@@ -31,15 +31,19 @@ def list_workcells(ctx: typer.Context) -> None:
 
 
 def _derived(s: wspec.WorkcellSpec) -> dict:
-    from ..workcells.derived import DEFAULT_MARGINS_M, layout_warnings, module_geometry
-    from ..workcells.env import Workcell
+    from ..workcells.derived import DEFAULT_MARGINS_M, layout_warnings, module_geometry, payload_half_extents
 
-    wc = Workcell(s)
-    try:
-        wc.reset(0, __import__("numpy").random.default_rng(0))
-        w_min, w_max = wc.payload_half_extents()
-    finally:
-        wc.close()
+    extents = payload_half_extents(s)
+    if extents is None:  # a mesh payload: its vertices are in the built model only (robosuite, MuJoCo: seconds)
+        from ..workcells.env import Workcell
+
+        wc = Workcell(s)
+        try:
+            wc.reset(0, __import__("numpy").random.default_rng(0))
+            extents = wc.payload_half_extents()
+        finally:
+            wc.close()
+    w_min, w_max = extents
     mods = module_geometry(s, w_max)
     return {
         "payload_half_extent_mm": [round(w_min * 1000, 1), round(w_max * 1000, 1)],
@@ -62,9 +66,10 @@ def show(
     """Print a workcell's resolved parameters (millimetres, degrees) and its derived geometry, after validation.
 
     separation_mm is the gap between the two busbars' facing surfaces (2s).
-    The derived part, measured on the built model: each busbar's centre, the
-    module's distance from the straight pick-place route, the payload's
-    half-extent w along a horizontal axis (min and max over yaw), and the span
+    The derived part: each busbar's centre, the module's distance from the
+    straight pick-place route, the payload's half-extent w along a horizontal
+    axis (min and max over yaw; a mesh payload's measured on the built
+    model, which takes a few seconds), and the span
     condition w + rho >= s (whether the payload can come within rho of both
     terminals at once) at the frontier's default margins.
     """

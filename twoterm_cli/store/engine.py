@@ -15,12 +15,8 @@ import sqlite3
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
+from typing import TYPE_CHECKING, Iterator
 
-from alembic import command
-from alembic.config import Config
-from alembic.runtime.migration import MigrationContext
-from alembic.script import ScriptDirectory
 from sqlalchemy import Connection, Engine, create_engine, event, inspect
 from sqlalchemy import exc as sa_exc
 from sqlalchemy.engine import make_url
@@ -29,6 +25,11 @@ from sqlalchemy.pool import NullPool
 from .._resources import migrations_dir
 from ..errors import StoreError
 from .interrupts import interrupts_held
+
+# Alembic is imported where a revision is read or a migration runs (it adds a
+# few tenths of a second to every command otherwise; `twoterm sql` needs none).
+if TYPE_CHECKING:
+    from alembic.config import Config
 
 DEFAULT_DB = "twoterm.db"
 #: Tables that make a database twoterm's (with or without an Alembic stamp).
@@ -202,6 +203,8 @@ def probe(url: str) -> Probe:
         engine = _make_engine(url)
         try:
             with wrap_db_errors(display_url(url)), engine.connect() as conn:
+                from alembic.runtime.migration import MigrationContext
+
                 tables = frozenset(inspect(conn).get_table_names())
                 rev = MigrationContext.configure(conn).get_current_revision() if "alembic_version" in tables else None
         finally:
@@ -226,6 +229,8 @@ def probe(url: str) -> Probe:
 # -- migrations -----------------------------------------------------------------
 
 def _alembic_config() -> Config:
+    from alembic.config import Config
+
     cfg = Config()
     cfg.set_main_option("script_location", str(migrations_dir()))
     return cfg
@@ -233,16 +238,22 @@ def _alembic_config() -> Config:
 
 def head_revision() -> str:
     """Return the schema revision this twoterm writes."""
+    from alembic.script import ScriptDirectory
+
     return ScriptDirectory.from_config(_alembic_config()).get_current_head()
 
 
 def known_revisions() -> set[str]:
     """Return every schema revision this twoterm knows."""
+    from alembic.script import ScriptDirectory
+
     return {s.revision for s in ScriptDirectory.from_config(_alembic_config()).walk_revisions()}
 
 
 def current_revision(engine: Engine) -> str | None:
     """Return the database's stamped revision, or None when it has none."""
+    from alembic.runtime.migration import MigrationContext
+
     with wrap_db_errors(), engine.connect() as conn:
         return MigrationContext.configure(conn).get_current_revision()
 
@@ -276,6 +287,8 @@ def write_transaction(engine: Engine, what: str = "database", schema: bool = Fal
 
 
 def _upgrade_on(conn: Connection, revision: str) -> None:
+    from alembic import command
+
     cfg = _alembic_config()
     cfg.attributes["connection"] = conn
     command.upgrade(cfg, revision)
@@ -294,6 +307,8 @@ def upgrade(engine: Engine, revision: str = "head") -> None:
 def _create_at_head(engine: Engine, url: str) -> None:
     # Another process may be creating the same new file right now: take the
     # lock, then look again, and migrate only what is still empty.
+    from alembic.runtime.migration import MigrationContext
+
     with write_transaction(engine, schema=True) as conn:
         tables = set(inspect(conn).get_table_names())
         rev = MigrationContext.configure(conn).get_current_revision() if "alembic_version" in tables else None

@@ -9,11 +9,11 @@ import time
 from contextlib import contextmanager
 from typing import Callable, Iterator
 
-from sqlalchemy import exc as sa_exc
-from sqlalchemy import text
+from ..errors import StoreError, TwotermError
 
-from ..errors import TwotermError
-from .engine import StoreError, _make_engine, connect_readonly, database_url, display_url, probe, sqlite_path, wrap_db_errors
+# The engine module (SQLAlchemy) is imported when a query runs: `twoterm sql`'s
+# options import this module, and --help loads no database library
+# (docs/architecture.md, "Light commands").
 
 #: Seconds a query may run by default (`twoterm sql --timeout`).
 DEFAULT_TIMEOUT_S = 300.0
@@ -142,6 +142,8 @@ def stream(db: str | None, sql: str, timeout_s: float | None = DEFAULT_TIMEOUT_S
     rolled back (see :func:`_stream_postgres`). Other databases run it in a
     transaction that is always rolled back (no time limit there).
     """
+    from .engine import connect_readonly, database_url, probe, sqlite_path
+
     url = database_url(db)
     path = sqlite_path(url)
     if path is None and url.startswith("postgresql"):
@@ -201,6 +203,8 @@ def stream(db: str | None, sql: str, timeout_s: float | None = DEFAULT_TIMEOUT_S
 @contextmanager
 def _user_sql_errors() -> Iterator[None]:
     # Here a syntax error or a missing table is the user's statement, not a bug.
+    from sqlalchemy import exc as sa_exc
+
     try:
         yield
     except sa_exc.DBAPIError as exc:
@@ -209,6 +213,10 @@ def _user_sql_errors() -> Iterator[None]:
 
 @contextmanager
 def _stream_other(url: str, sql: str) -> Iterator[Rows]:
+    from sqlalchemy import text
+
+    from .engine import _make_engine, display_url, wrap_db_errors
+
     engine = _make_engine(url)
     try:
         with wrap_db_errors(display_url(url)), engine.connect() as conn:
@@ -285,6 +293,8 @@ def _stream_postgres(url: str, sql: str, timeout_s: float | None, cancelled: Cal
         raise ReadOnlyViolation(f"refused: twoterm sql is read-only ({why})")
     import psycopg
     from psycopg import errors as pg_errors
+
+    from .engine import _make_engine, display_url, wrap_db_errors
 
     engine = _make_engine(url)
     stop = threading.Event()

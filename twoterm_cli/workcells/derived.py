@@ -1,8 +1,9 @@
 """Geometry derived from a workcell spec: terminal centres, the span condition, layout warnings.
 
-Pure arithmetic on the spec (no simulator); the payload's half-extent range
-comes from the built model (:meth:`Workcell.payload_half_extents`) and is
-passed in.
+Pure arithmetic on the spec (no simulator). The payload's half-extent range
+is passed in: :func:`payload_half_extents` computes it from the dimensions of
+twoterm's own payload kinds; a mesh payload's comes from the built model
+(:meth:`Workcell.payload_half_extents`).
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from .payloads import frame_points, half_extent_range
 from .spec import WorkcellSpec
 
 #: Margins at which ``twoterm workcells show`` states the span condition (the frontier's defaults), metres.
@@ -37,6 +39,16 @@ def _segment_distance(p, a, b) -> float:
     L2 = dx * dx + dy * dy
     t = 0.0 if L2 == 0 else max(0.0, min(1.0, ((p[0] - ax) * dx + (p[1] - ay) * dy) / L2))
     return math.dist(p, (ax + t * dx, ay + t * dy))
+
+
+def payload_half_extents(spec: WorkcellSpec) -> tuple[float, float] | None:
+    """Return (min, max) over yaw of the payload's horizontal half-extent (metres), or None for a mesh payload.
+
+    The same value :meth:`Workcell.payload_half_extents` measures on the built
+    model (the payload stands upright about its own z axis), without building it.
+    """
+    pts = frame_points(spec.payload)
+    return None if pts is None else half_extent_range(pts[:, :2])
 
 
 def span_reachable(w_m: float, rho_m: float, s_m: float) -> bool:

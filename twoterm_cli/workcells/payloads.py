@@ -95,6 +95,64 @@ def welded_bar(name: str = "payload"):
     })
 
 
+def box_points(half) -> "np.ndarray":
+    """Return the 8 corners (8, 3) of a box with half-sizes ``half``, in its own frame."""
+    import numpy as np
+
+    hx, hy, hz = half
+    return np.array([[sx * hx, sy * hy, sz * hz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+
+
+def ring_points(rx: float, ry: float, hz: float) -> "np.ndarray":
+    """Return points (144, 3) on the two rims (z = -hz, +hz) of an elliptic cylinder, every 5 degrees."""
+    import numpy as np
+
+    a = np.linspace(0, 2 * np.pi, 73)[:-1]
+    ring = np.stack([rx * np.cos(a), ry * np.sin(a)], axis=1)
+    return np.concatenate([np.c_[ring, np.full(len(a), z)] for z in (-hz, hz)])
+
+
+#: The bowl's box count (robosuite's HollowCylinderObject ngeoms, in _bowl above).
+BOWL_BOXES = 12
+
+
+def _bowl_points() -> "np.ndarray":
+    # robosuite's HollowCylinderObject: box i sits at angle pi - 2 pi i / n on the circle of
+    # radius int_r, its x axis radial, half-sizes (radial, tangential, height).
+    import numpy as np
+
+    n = BOWL_BOXES
+    width = BOWL_OUTER * np.sin(np.pi / n)
+    depth = (BOWL_OUTER - BOWL_INNER) * np.cos(np.pi / n) / 2.0
+    int_r = BOWL_INNER * np.cos(np.pi / n) + depth
+    corners = box_points((depth, width, BOWL_HEIGHT / 2))
+    pts = []
+    for i in range(n):
+        a = np.pi - i * 2.0 * np.pi / n
+        c, s = np.cos(a), np.sin(a)
+        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        pts.append(np.array([int_r * c, int_r * s, 0.0]) + corners @ R.T)
+    return np.concatenate(pts)
+
+
+def frame_points(kind: str) -> "np.ndarray | None":
+    """Return points (N, 3) spanning payload ``kind``'s collision shape in its own frame, or None for a mesh.
+
+    The same points :meth:`Workcell.payload_half_extents` reads from the built
+    model (box corners, rims every 5 degrees), here from the dimensions above,
+    so ``twoterm workcells show`` needs no simulator for these kinds
+    (tests/test_light_commands.py checks they agree). Mesh payloads (milk,
+    bread, ...) have their vertices only in the built model: None.
+    """
+    if kind in ("carton", "bar"):
+        return box_points(CARTON_HALF if kind == "carton" else BAR_HALF)
+    if kind == "can":
+        return ring_points(CAN_RADIUS, CAN_RADIUS, CAN_HALF_HEIGHT)
+    if kind == "bowl":
+        return _bowl_points()
+    return None
+
+
 def half_extent_range(points_xy, step_deg: float = 0.1) -> tuple[float, float]:
     """Return (min, max) over yaw of the half-extent (metres) of planar points along a rotating axis.
 

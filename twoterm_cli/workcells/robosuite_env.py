@@ -17,7 +17,7 @@ import numpy as np
 
 from ..control import CONTROL_FREQ
 from .builders import REGIONS, module_body, payload_object, place_marker, welded_bar
-from .payloads import PAYLOAD_KINDS
+from .payloads import PAYLOAD_KINDS, box_points, ring_points
 from .spec import WorkcellSpec
 
 TABLE_SIZE = (1.0, 1.2, 0.05)
@@ -218,14 +218,12 @@ def _geom_points(m, g: int) -> np.ndarray:
     t, size = int(m.geom_type[g]), m.geom_size[g]
     T = mujoco.mjtGeom
     if t == T.mjGEOM_BOX:
-        return np.array([[sx * size[0], sy * size[1], sz * size[2]] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        return box_points(size[:3])
     if t in (T.mjGEOM_CYLINDER, T.mjGEOM_CAPSULE, T.mjGEOM_SPHERE, T.mjGEOM_ELLIPSOID):
-        a = np.linspace(0, 2 * np.pi, 73)[:-1]
         rx = size[0]
         ry = size[1] if t == T.mjGEOM_ELLIPSOID else size[0]
         hz = 0.0 if t == T.mjGEOM_SPHERE else (size[2] if t == T.mjGEOM_ELLIPSOID else size[1])
-        ring = np.stack([rx * np.cos(a), ry * np.sin(a)], axis=1)
-        return np.concatenate([np.c_[ring, np.full(len(a), z)] for z in (-hz, hz)])
+        return ring_points(rx, ry, hz)
     if t == T.mjGEOM_MESH:
         mid = int(m.geom_dataid[g])
         adr, n = int(m.mesh_vertadr[mid]), int(m.mesh_vertnum[mid])
