@@ -79,12 +79,16 @@ def test_workcells_list_and_show_import_no_heavy_library(tmp_path):
     assert not loaded & set(HEAVY + DATABASE), sorted(loaded & set(HEAVY + DATABASE))
 
 
-def test_sql_imports_no_heavy_library_nor_alembic(tmp_path):
+def test_sql_on_a_sqlite_file_imports_no_heavy_or_database_library(tmp_path):
     db = tmp_path / "small.db"
     shutil.copy(Path(__file__).parent / "fixtures" / "twoterm_rev0003.db", db)
     loaded, out = _run(tmp_path, [["sql", "--db", str(db), "SELECT count(*) AS n FROM steps"],
-                                  ["sql", "--db", str(db), "--format", "json", "SELECT success FROM episodes"]])
-    assert "n\n20\n" in out and '"success": true' in out
+                                  ["sql", "--db", str(db), "--format", "tsv", "SELECT seed, success FROM episodes"]])
+    assert "n\n20\n" in out and "seed\tsuccess\n" in out
+    assert not loaded & set(HEAVY + DATABASE), sorted(loaded & set(HEAVY + DATABASE))
+    # JSON reads the boolean columns from the ORM models: SQLAlchemy, still no Alembic.
+    loaded, out = _run(tmp_path, [["sql", "--db", str(db), "--format", "json", "SELECT success FROM episodes"]])
+    assert '"success": true' in out
     assert not loaded & set(HEAVY + ("alembic",)), sorted(loaded & set(HEAVY + ("alembic",)))
 
 

@@ -12,24 +12,22 @@ from __future__ import annotations
 
 import os
 import sqlite3
+import sys
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Iterator
 
-from sqlalchemy import Connection, Engine, create_engine, event, inspect
-from sqlalchemy import exc as sa_exc
-from sqlalchemy.engine import make_url
-from sqlalchemy.pool import NullPool
-
 from .._resources import migrations_dir
 from ..errors import StoreError
 from .interrupts import interrupts_held
 
-# Alembic is imported where a revision is read or a migration runs (it adds a
-# few tenths of a second to every command otherwise; `twoterm sql` needs none).
+# SQLAlchemy and Alembic are imported where an engine is made, a URL parsed or
+# a migration run: they take a few tenths of a second, and `twoterm sql` on a
+# SQLite file needs neither (docs/architecture.md, "Light commands").
 if TYPE_CHECKING:
     from alembic.config import Config
+    from sqlalchemy import Connection, Engine
 
 DEFAULT_DB = "twoterm.db"
 #: Tables that make a database twoterm's (with or without an Alembic stamp).
@@ -62,6 +60,9 @@ def database_url(db: str | os.PathLike | None = None) -> str:
         raise StoreError("--db is empty: give a database file path or a SQLAlchemy URL")
     value = str(db) if db is not None else os.environ.get("TWOTERM_DB") or DEFAULT_DB
     if "://" in value:
+        from sqlalchemy import exc as sa_exc
+        from sqlalchemy.engine import make_url
+
         try:
             make_url(value)
         except sa_exc.ArgumentError:
@@ -72,6 +73,9 @@ def database_url(db: str | os.PathLike | None = None) -> str:
 
 def display_url(url: str) -> str:
     """Return ``url`` with any password masked, for messages."""
+    from sqlalchemy import exc as sa_exc
+    from sqlalchemy.engine import make_url
+
     try:
         return make_url(url).render_as_string(hide_password=True)
     except sa_exc.ArgumentError:
@@ -80,10 +84,27 @@ def display_url(url: str) -> str:
 
 def sqlite_path(url: str) -> Path | None:
     """Return the file path of a SQLite URL, None for other databases or in-memory SQLite."""
+    if _plain_sqlite_url(url):
+        db = url.removeprefix("sqlite:///")
+        return Path(db) if db and db != ":memory:" else None
+    from sqlalchemy.engine import make_url
+
     u = make_url(url)
     if u.get_backend_name() != "sqlite" or not u.database or u.database == ":memory:":
         return None
     return Path(u.database)
+
+
+def _plain_sqlite_url(url: str) -> bool:
+    # What database_url makes of a file path: SQLAlchemy would parse it to the same
+    # path, so it need not be imported. A query string, escape or password goes to SQLAlchemy.
+    return url.startswith("sqlite:///") and not any(c in url for c in "?#%@")
+
+
+def _driver_errors(name: str) -> tuple[type[Exception], ...]:
+    """Return sqlite3's error class ``name`` and SQLAlchemy's, if SQLAlchemy is loaded (else it raised none)."""
+    sa_exc = sys.modules.get("sqlalchemy.exc")
+    return (getattr(sqlite3, name),) + ((getattr(sa_exc, name),) if sa_exc is not None else ())
 
 
 @contextmanager
@@ -95,11 +116,11 @@ def wrap_db_errors(what: str = "database") -> Iterator[None]:
     """
     try:
         yield
-    except (sa_exc.OperationalError, sqlite3.OperationalError) as exc:
+    except _driver_errors("OperationalError") as exc:
         raise StoreError(_db_message(what, exc)) from None
-    except (sa_exc.DatabaseError, sqlite3.DatabaseError) as exc:
+    except _driver_errors("DatabaseError") as exc:
         # The base class itself: "file is not a database", "malformed"; subclasses are bugs.
-        if type(exc) in (sa_exc.DatabaseError, sqlite3.DatabaseError):
+        if type(exc) in _driver_errors("DatabaseError"):
             raise StoreError(_db_message(what, exc)) from None
         raise
 
@@ -200,10 +221,12 @@ def probe(url: str) -> Probe:
     """Return what the database at ``url`` holds, reading it without changing it."""
     path = sqlite_path(url)
     if path is None:
+        from alembic.runtime.migration import MigrationContext
+        from sqlalchemy import inspect
+
         engine = _make_engine(url)
         try:
             with wrap_db_errors(display_url(url)), engine.connect() as conn:
-                from alembic.runtime.migration import MigrationContext
 
                 tables = frozenset(inspect(conn).get_table_names())
                 rev = MigrationContext.configure(conn).get_current_revision() if "alembic_version" in tables else None
@@ -308,6 +331,7 @@ def _create_at_head(engine: Engine, url: str) -> None:
     # Another process may be creating the same new file right now: take the
     # lock, then look again, and migrate only what is still empty.
     from alembic.runtime.migration import MigrationContext
+    from sqlalchemy import inspect
 
     with write_transaction(engine, schema=True) as conn:
         tables = set(inspect(conn).get_table_names())
@@ -336,6 +360,10 @@ _DRIVER_HINT = {"postgresql": "pip install 'twoterm[postgres]' (psycopg 3) and u
 
 
 def _make_engine(url: str, **kw) -> Engine:
+    from sqlalchemy import create_engine
+    from sqlalchemy import exc as sa_exc
+    from sqlalchemy.engine import make_url
+
     try:
         return create_engine(url, **kw)
     except sa_exc.NoSuchModuleError:
@@ -350,6 +378,8 @@ def _make_engine(url: str, **kw) -> Engine:
 
 
 def _writer_engine(url: str) -> Engine:
+    from sqlalchemy import event
+
     engine = _make_engine(url)
     if engine.dialect.name == "sqlite":
         event.listen(engine, "connect", _sqlite_pragmas)
@@ -361,6 +391,8 @@ def _reader_engine(url: str) -> Engine:
     if path is None:
         return _make_engine(url)
     # No WAL switch, no pragma that writes: the file is left as found.
+    from sqlalchemy.pool import NullPool
+
     return _make_engine("sqlite://", creator=lambda: connect_readonly(path, check_same_thread=False), poolclass=NullPool)
 
 
@@ -416,6 +448,8 @@ def open_engine(db: str | os.PathLike | None = None, create: bool = True, check:
 
 def row_counts(engine: Engine, tables: tuple[str, ...]) -> dict[str, int | None]:
     """Return the number of rows of each of ``tables`` (None for a table the database lacks)."""
+    from sqlalchemy import inspect
+
     with wrap_db_errors(), engine.connect() as conn:
         names = set(inspect(conn).get_table_names())
         # The names are twoterm's own table names, never user input.
@@ -440,6 +474,8 @@ class Description:
 
 def describe(db: str | os.PathLike | None = None) -> Description:
     """Return the database's description, opening it read-only."""
+    from sqlalchemy import inspect
+
     url = database_url(db)
     engine = open_engine(db, create=False, check=False, readonly=True)
     try:
