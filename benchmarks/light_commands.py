@@ -2,8 +2,9 @@
 
 Runs each command in a fresh interpreter (``python -m twoterm_cli ...``, after
 one warm-up run so the file cache is warm) --runs times and prints the median
-wall time, the median CPU time (user + system, less disturbed by other load
-on the machine than wall time), and the peak resident memory. ``sql`` runs on
+and the best wall time (on a loaded machine the best is the nearest to an
+idle one), the median CPU time (user + system, less disturbed by other load
+than wall time), and the peak resident memory. ``sql`` runs on
 a small database: the test fixture (one episode, 20 steps) migrated to this
 twoterm's schema in a temporary folder. ``--compare DIR`` also runs another
 checkout's source through PYTHONPATH (a copy of the code before a change:
@@ -86,7 +87,7 @@ def main() -> None:
             dbs[name] = _small_db(Path(tmp) / name, _env(src))
         floor = [_once([sys.executable, "-c", "pass"], _env(None)) for _ in range(args.runs)]
         print(f"python -c pass: {statistics.median(w for w, _, _ in floor):.3f} s wall (the interpreter's own start)")
-        head = f"{'command':32} {'wall s':>7} {'cpu s':>6} {'RSS MB':>7} {'target':>7}"
+        head = f"{'command':32} {'wall s':>7} {'best s':>7} {'cpu s':>6} {'RSS MB':>7} {'target':>10}"
         if args.compare:
             head += f" {'compare wall':>12} {'cpu':>5} {'RSS':>5} {'wall ratio':>10}"
         print(head)
@@ -99,13 +100,15 @@ def main() -> None:
                     got[name].append(_once(base + [a.replace("{db}", str(dbs[name])) for a in argv], _env(src)))
             med = {n: [statistics.median(r[i] for r in rs) for i in range(3)] for n, rs in got.items()}
             wall, cpu, rss = med["this"]
+            best = min(w for w, _, _ in got["this"])
             verdict = "-" if target is None else f"{target:g} {'met' if wall <= target else 'MISSED'}"
-            line = f"{label:32} {wall:7.3f} {cpu:6.3f} {rss:7.0f} {verdict:>7}"
+            line = f"{label:32} {wall:7.3f} {best:7.3f} {cpu:6.3f} {rss:7.0f} {verdict:>10}"
             if args.compare:
                 cw, cc, cr = med["compare"]
                 line += f" {cw:12.3f} {cc:5.2f} {cr:5.0f} {wall / cw:10.2f}"
             print(line, flush=True)
-    print(f"medians of {args.runs} runs; wall time is the one the targets name, and it grows with other load on the machine")
+    print(f"medians of {args.runs} runs (best: the fastest run); the targets name the median wall time on a warm, "
+          "otherwise idle machine, and wall time grows with other load")
 
 
 if __name__ == "__main__":
