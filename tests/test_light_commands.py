@@ -70,11 +70,12 @@ def test_version_and_every_help_import_no_heavy_or_database_library(tmp_path):
     assert not loaded & set(HEAVY + DATABASE), sorted(loaded & set(HEAVY + DATABASE))
 
 
-def test_workcells_list_and_show_import_no_heavy_library(tmp_path):
+def test_workcells_list_show_and_init_import_no_heavy_library(tmp_path):
     # One workcell per payload kind whose half-extent is computed from its dimensions.
     names = ["frontier_bench", "reach_can_72_119", "reach_bar_50_196", "reach_bowl_50_196_beside"]
     loaded, out = _run(tmp_path, [["workcells"]] + [["workcells", "show", n] for n in names]
-                       + [["workcells", "show", "frontier_bench", "--json"]])
+                       + [["workcells", "show", "frontier_bench", "--json"], ["workcells", "init", "frontier_bench", "mine.toml"]])
+    assert (tmp_path / "mine.toml").exists()
     assert "payload half-extent w" in out and '"payload_half_extent_mm":[18.0,34.1]' in "".join(out.split())
     assert not loaded & set(HEAVY + DATABASE), sorted(loaded & set(HEAVY + DATABASE))
 
