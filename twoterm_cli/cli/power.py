@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from ..errors import InputError
+from ..stats import matched_episodes_needed, mcnemar_power
 from .common import handles_errors, say
 
 
@@ -31,8 +32,6 @@ def power(
     Exact binomial power: of n matched episodes, Binomial(n, X) differ, and
     of those each goes the second arm's way with probability (X + D) / 2X.
     """
-    from ..stats import matched_episodes_needed, mcnemar_power  # scipy: imported only when the command runs
-
     _rate(p_discordant, "--p-discordant", low_open=True)
     _rate(difference, "--difference", low_open=True)
     if not 0 < alpha < 1:
