@@ -39,6 +39,7 @@ app.add_typer(_policy.app, name="policy")
 app.command("sql")(_sql.sql)
 app.command("render")(_render.render)
 app.command("episode")(_episode.episode)
+app.command("export")(__import__(f"{__name__}.export", fromlist=["export"]).export)
 
 
 def _version(value: bool) -> None:
