@@ -111,67 +111,135 @@ def summary(tr: EpisodeTrace, allowance_m: float) -> dict:
     return out
 
 
-#: Marker per fallback in the clearance plot (the same across every plot).
 _TERMINAL_COLOURS = ("#d62728", "#303030")  # busbar 0 red, busbar 1 black, as the built model
+_HAZARD_COLOURS = ("#ff7f0e", "#9467bd")  # the first episode's hazard steps; the compared one's (hatched)
+_STYLES = ("-", "--", ":", "-.")
 
 
-def plot_traces(traces: list[EpisodeTrace], path: str | Path, allowance_m: float, width_in: float = 7.0) -> Path:
-    """Draw the clearance trace of the first episode (and overlay the others, same seed) into ``path``."""
+def hazard_intervals(pair_m: np.ndarray, allowance_m: float) -> list[tuple[int, int]]:
+    """Return the [first, last] steps of each run of steps whose pair clearance (T,) is within ``allowance_m``."""
+    hit = np.asarray(pair_m) <= allowance_m
+    out, start = [], None
+    for t, h in enumerate(hit):
+        if h and start is None:
+            start = t
+        if not h and start is not None:
+            out.append((start, t - 1))
+            start = None
+    if start is not None:
+        out.append((start, len(hit) - 1))
+    return out
+
+
+def _who(tr: EpisodeTrace, many: bool) -> str:
+    return f" [arm {tr.arm_id}]" if many else ""
+
+
+def plot_traces(traces: list[EpisodeTrace], path: str | Path, allowance_m: float, width_in: float = 7.5) -> Path:
+    """Draw :func:`trace_figure` into ``path`` (PNG, PDF or SVG by its suffix); return the path."""
+    import matplotlib.pyplot as plt
+
+    fig = trace_figure(traces, allowance_m, width_in)
+    path = Path(path)
+    try:
+        fig.savefig(path, bbox_inches="tight")
+    finally:
+        plt.close(fig)
+    return path
+
+
+def trace_figure(traces: list[EpisodeTrace], allowance_m: float, width_in: float = 7.5):
+    """Return the clearance-trace figure of the first episode (and the others, same seed, overlaid).
+
+    One clearance panel per module: both terminals' true clearances (and the
+    seen ones under sensing error), the pair's larger one, the allowance, the
+    arm's margin and floor, and the steps where the pair is within the
+    allowance shaded. Below them, on their own axis, the steps where each
+    arm's filter intervened, one row per arm, marked by fallback. The y range
+    holds every value drawn (clearances are stored up to the distance query's
+    cap, 250 mm).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from .filter.registry import label as kind_label
+    from .report.data import ArmData
+    from .report.tables import filter_label
+
     base = traces[0]
+    ok = [tr for tr in traces if tr.status == "ok" and tr.steps]
     M = base.true_m.shape[1]
-    fig, axes = plt.subplots(M, 1, figsize=(width_in, 2.4 + 1.6 * M), dpi=110, sharex=True, squeeze=False)
-    styles = ("-", "--", ":", "-.")
-    dt = 1.0 / 20  # control at 20 Hz
-    for m, ax in enumerate(axes[:, 0]):
-        # Intervention marks go in a band below every curve, one row per arm.
-        lo = min([0.0] + [float(np.nanmin(tr.true_m[:, m])) * 1000 for tr in traces
-                          if tr.status == "ok" and tr.steps and m < tr.true_m.shape[1]])
+    many = len(traces) > 1
+    fig = plt.figure(figsize=(width_in, 1.3 + 2.6 * M + 0.35 * len(traces)), dpi=110)
+    grid = fig.add_gridspec(M + 1, 1, height_ratios=[3.0] * M + [0.45 + 0.3 * len(traces)], hspace=0.12)
+    axes = [fig.add_subplot(grid[0])]
+    axes += [fig.add_subplot(grid[i], sharex=axes[0]) for i in range(1, M + 1)]
+    arm = base.arm
+    lines_mm = [allowance_m * 1000] + [v * 1000 for v in (arm.margin_m, arm.floor_m) if v is not None]
+    for m, ax in enumerate(axes[:M]):
+        values = list(lines_mm) + [0.0]
         for k, tr in enumerate(traces):
-            if tr.status != "ok" or m >= tr.true_m.shape[1]:
+            if tr not in ok or m >= tr.true_m.shape[1]:
                 continue
             t = np.arange(tr.steps)
-            who = "" if len(traces) == 1 else f" [arm {tr.arm_id}]"
-            alpha = 1.0 if k == 0 else 0.6
+            who, alpha, ls = _who(tr, many), (1.0 if k == 0 else 0.6), _STYLES[k % 4]
+            for a, b in hazard_intervals(tr.pair_m[:, m], allowance_m):
+                ax.axvspan(a - 0.5, b + 0.5, color=_HAZARD_COLOURS[k % 2], alpha=0.22 if k == 0 else 0.12,
+                           hatch=None if k == 0 else "//", lw=0, label=f"hazard: pair within allowance{who}")
             # The pair's simultaneous clearance (the larger of the two) is what the allowance and conjunctive margin judge.
-            ax.plot(t, tr.pair_m[:, m] * 1000, styles[k % 4], color="#1f77b4", lw=4, alpha=0.25 * alpha,
+            ax.plot(t, tr.pair_m[:, m] * 1000, ls, color="#1f77b4", lw=4, alpha=0.25 * alpha,
                     label=f"pair: larger of the two{who}")
             for j in (0, 1):
-                ax.plot(t, tr.true_m[:, m, j] * 1000, styles[k % 4], color=_TERMINAL_COLOURS[j], lw=1.3, alpha=alpha,
-                        label=f"terminal {j} true{who}")
+                ax.plot(t, tr.true_m[:, m, j] * 1000, ls, color=_TERMINAL_COLOURS[j], lw=1.3, alpha=alpha,
+                        label=f"terminal {j} (true){who}")
+                values += list(tr.true_m[:, m, j] * 1000)
                 if not np.allclose(tr.seen_m[:, m, j], tr.true_m[:, m, j], equal_nan=True):
-                    ax.plot(t, tr.seen_m[:, m, j] * 1000, styles[k % 4], color=_TERMINAL_COLOURS[j], lw=0.8, alpha=0.45,
-                            label=f"terminal {j} seen{who}")
-            rej = np.flatnonzero(tr.rejected)
-            for fb in sorted({tr.fallback[i] or "?" for i in rej}):
-                idx = [i for i in rej if (tr.fallback[i] or "?") == fb]
-                style = fallback_style(fb)  # the same marker and colour as in every report figure
-                marker, colour = style.marker, style.color
-                y = lo - 4 - 4 * k
-                ax.plot(idx, [y] * len(idx), marker, color=colour, ms=3.5, ls="none", alpha=alpha,
-                        label=f"intervention: {fb}{who}")
+                    ax.plot(t, tr.seen_m[:, m, j] * 1000, ls, color=_TERMINAL_COLOURS[j], lw=0.8, alpha=0.45,
+                            label=f"terminal {j} (seen by the filter){who}")
+                    values += list(tr.seen_m[:, m, j] * 1000)
         ax.axhline(allowance_m * 1000, color="#ff7f0e", lw=1, ls="--", label=f"allowance {allowance_m * 1000:g} mm")
-        arm = base.arm
         if arm.margin_m is not None:
             ax.axhline(arm.margin_m * 1000, color="#1f77b4", lw=1, ls="-.", label=f"margin {arm.margin_m * 1000:g} mm")
         if arm.floor_m is not None:
             ax.axhline(arm.floor_m * 1000, color="#17becf", lw=1, ls=":", label=f"floor {arm.floor_m * 1000:g} mm")
         ax.axhline(0, color="grey", lw=0.6)
-        top = max(60.0, min(250.0, 3 * max(allowance_m * 1000, arm.margin_m * 1000 if arm.margin_m else 0)))
-        ax.set_ylim(lo - 4 - 4 * len(traces), top)
-        ax.set_ylabel(f"module {m}\nclearance (mm)")
+        finite = np.asarray(values, dtype=float)
+        finite = finite[np.isfinite(finite)]
+        lo, hi = float(finite.min()), float(finite.max())
+        pad = 0.04 * (hi - lo) + 1.0
+        ax.set_ylim(lo - pad, hi + pad)
+        ax.set_ylabel(f"terminal clearance (mm)\nmodule {m}" if M > 1 else "terminal clearance (mm)")
         ax.grid(True, lw=0.3, alpha=0.5)
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=True)
-    axes[-1, 0].set_xlabel(f"control step (20 Hz; {dt * base.steps:.1f} s in all)")
-    names = "; ".join(f"arm {tr.arm_id}: {tr.arm.label()}" for tr in traces)
-    ok = ", ".join(f"{'success' if tr.success else 'failure'}" for tr in traces)
-    fig.suptitle(f"{base.arm.workcell}, seed {base.seed}: {names} ({ok})", fontsize=9)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, bbox_inches="tight")
-    plt.close(fig)
-    return path
+        ax.tick_params(labelbottom=False)
+    # Interventions: their own axis, one row per arm (top: the first), marked by fallback.
+    iv = axes[M]
+    for k, tr in enumerate(traces):
+        rej = np.flatnonzero(tr.rejected) if tr.status == "ok" else np.zeros(0, dtype=int)
+        for fb in sorted({tr.fallback[i] or "?" for i in rej}):
+            idx = [i for i in rej if (tr.fallback[i] or "?") == fb]
+            style = fallback_style(fb)  # the same marker and colour as in every report figure
+            iv.plot(idx, [k] * len(idx), style.marker, color=style.color, ms=4, ls="none",
+                    alpha=1.0 if k == 0 else 0.7, label=f"intervention: {kind_label(fb)}")
+    iv.set_ylim(len(traces) - 0.5, -0.5)
+    iv.set_yticks(range(len(traces)))
+    iv.set_yticklabels([f"arm {tr.arm_id}" if tr.arm.filtered else f"arm {tr.arm_id} (no filter)" for tr in traces]
+                       if many else ["filter" if base.arm.filtered else "no filter"], fontsize=8)
+    iv.set_ylabel("interventions", fontsize=8)
+    iv.grid(True, axis="x", lw=0.3, alpha=0.5)
+    n = max((tr.steps for tr in traces), default=0)
+    axes[0].set_xlim(-0.5 - 0.01 * n, n - 0.5 + 0.01 * n)
+    iv.set_xlabel(f"control step (20 Hz; {base.steps / 20:.1f} s in all)")
+    handles, labels = [], []
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    fig.legend(handles, labels, loc="upper left", bbox_to_anchor=(0.91, 0.88), fontsize=7, frameon=True)
+    names = "\n".join(f"arm {tr.arm_id}: {filter_label(ArmData(tr.arm_id, tr.arm, {}))} "
+                       f"({'task done' if tr.success else 'task not done'})" for tr in traces)
+    fig.suptitle(f"{base.arm.workcell}, seed {base.seed}\n{names}", fontsize=9, x=0.5, y=0.995, va="top")
+    fig.subplots_adjust(left=0.11, right=0.9, top=1 - (0.32 + 0.16 * len(traces)) / fig.get_figheight(), bottom=0.09)
+    return fig

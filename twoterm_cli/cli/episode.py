@@ -67,8 +67,10 @@ def episode(
     simultaneous clearance (the larger of a pair's two) with where it
     happened. The plot: both terminals' true (solid) and seen (faint, when
     sensing error is on) clearances over the steps, the allowance and the
-    arm's margin and floor, and the steps where the filter intervened, marked
-    by fallback. A step's clearances are taken before that step's action.
+    arm's margin and floor, the steps where a pair is within the allowance
+    shaded, and below, on an axis of their own, the steps where the filter
+    intervened, marked by fallback. A step's clearances are taken before
+    that step's action.
     """
     if not math.isfinite(allowance) or allowance < 0:
         raise InputError(f"--allowance must be a finite number >= 0 mm, got {allowance:g}")
