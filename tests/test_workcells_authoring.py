@@ -34,11 +34,35 @@ def test_init_writes_a_renamed_template_and_never_overwrites(tmp_path):
     assert code == 0, out
     mine, orig = load(str(new)), load("multi_module")
     assert mine.name == "my_bench"
-    assert {**mine.to_data(), "name": "multi_module"} == orig.to_data()
+    # The geometry, task and policy are the source's; the labels are the new workcell's to fill in.
+    assert {**mine.to_data(), "name": "multi_module", "condition": orig.condition} == orig.to_data()
+    assert mine.condition == "custom" and mine.description == "FILL IN: what my_bench is, in one line"
+    assert "fill in its description and condition" in out
     code, out = _cli("workcells", "init", "frontier_bench", new)
     assert code == 2 and "already exists" in out
     code, out = _cli("workcells", "init", "frontier_bnch", tmp_path / "x.toml")
     assert code == 2 and "did you mean 'frontier_bench'" in out
+
+
+def test_init_leaves_description_and_condition_marked_not_copied(tmp_path):
+    new = tmp_path / "mine.toml"
+    code, out = _cli("workcells", "init", "carried_soda_can", new)
+    assert code == 0, out
+    text, orig = new.read_text(), load("carried_soda_can")
+    lines = text.splitlines()
+    desc = next(i for i, line in enumerate(lines) if line.startswith("description = "))
+    cond = next(i for i, line in enumerate(lines) if line.startswith("condition = "))
+    # The values are not the source's (which the report would file under "carried"): a marked placeholder and custom.
+    assert orig.description not in lines[desc] and lines[desc] == 'description = "FILL IN: what mine is, in one line"'
+    assert lines[cond] == 'condition = "custom"' and orig.condition == "carried"
+    # Each is marked by a comment above it that names the source's value, so the user sees what to replace.
+    assert lines[desc - 2].startswith("# FILL IN:") and orig.description in lines[desc - 1]
+    assert any(line.startswith("# FILL IN:") for line in lines[desc + 1:cond]) and '"carried"' in lines[cond - 1]
+    # It still loads, and `workcells show` shows the placeholder as it stands.
+    code, out = _cli("workcells", "show", new)
+    assert code == 0 and "FILL IN: what mine is" in out, out
+    # The template of a workcell itself (not init) still copies them: it is the same workcell written back.
+    assert 'condition = "carried"' in template(orig)
 
 
 def _edited(tmp_path, **repl):

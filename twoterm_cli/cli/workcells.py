@@ -122,17 +122,20 @@ def init(
     """Write a workcell as a commented template to edit: every field, its unit and valid range.
 
     The template loads back to the same workcell, under its new name (by
-    default the new file's name without .toml). Check an edited file with
-    twoterm workcells show NEW.toml.
+    default the new file's name without .toml), except for its description
+    and condition: those are the new workcell's, left marked FILL IN (the
+    condition 'custom') with the source's in a comment. Check an edited file
+    with twoterm workcells show NEW.toml.
     """
     from ..workcells.template import template
 
     s = wspec.load(source)
     if new.exists():
         raise wspec.WorkcellError(f"{new}: already exists; choose another file name (init never overwrites)")
-    text = template(s, name or new.stem)
+    text = template(s, name or new.stem, fill_in=True)
     try:
         new.write_text(text, encoding="utf-8")
     except OSError as exc:
         raise wspec.WorkcellError(f"{new}: cannot write: {exc.strerror or exc}") from None
-    say(f"wrote {new} (from {s.source}); edit it, then: twoterm workcells show ", str(new))
+    say(f"wrote {new} (from {s.source}); fill in its description and condition (marked FILL IN), edit it, then: "
+        "twoterm workcells show ", str(new))

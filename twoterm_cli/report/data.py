@@ -49,6 +49,12 @@ class ArmData:
     activation_seeds: dict[int, dict] = field(default_factory=dict)  # per seed: {(predicate, margin): steps}
     refined: bool = False  # a margin refinement (frontier --refine, runs.command 'refine') placed this arm
 
+    def __repr__(self) -> str:
+        # The generated repr prints every episode and activation; one line says which arm this is.
+        c = self.config
+        return (f"ArmData(id={self.id}, {c.label()!r}, workcell={c.workcell!r}, policy={c.policy!r}, n={self.n}, "
+                f"errors={self.errors}{', refined' if self.refined else ''})")
+
     @property
     def n(self) -> int:
         return len(self.episodes)

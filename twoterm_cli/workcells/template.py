@@ -4,6 +4,12 @@ The template is the spec written back in the file's own units (millimetres,
 degrees), every field present (defaults included) with a comment giving its
 unit and valid range, so a researcher edits numbers instead of looking up
 field names. It loads back to the same content (``load(template) == spec``).
+
+``workcells init`` writes it with ``fill_in=True``: the description and the
+condition are the new workcell's to say, not the source's (a copied
+"frontier" or "carried" would file an edited workcell under the source's
+table), so they are left marked ``FILL IN`` (the description) and ``custom``
+(the condition no paper table claims), with the source's values in a comment.
 """
 
 from __future__ import annotations
@@ -27,8 +33,37 @@ def _str(s: str) -> str:
     return json.dumps(s, ensure_ascii=False)  # a JSON string is a valid TOML basic string
 
 
-def template(spec: WorkcellSpec, name: str | None = None) -> str:
-    """Return ``spec`` as a commented TOML workcell file (named ``name`` if given)."""
+#: What marks a field of an ``init`` template that the user is to fill in.
+FILL_IN = "FILL IN"
+#: The condition of a workcell no paper table claims (the loader's default).
+CUSTOM_CONDITION = "custom"
+
+
+def _labels(spec: WorkcellSpec, name: str, fill_in: bool) -> list[str]:
+    conditions = "frontier, narrow, fixed, multi, held_out, second_policy, reach, carried"
+    if not fill_in:
+        return [
+            "# One line for `twoterm workcells` (a label, not part of an arm's identity).",
+            f"description = {_str(spec.description or spec.name)}",
+            f"# Label the report titles use: {conditions}.",
+            f"condition = {_str(spec.condition)}",
+        ]
+    return [
+        f"# {FILL_IN}: one line saying what {name} is, for `twoterm workcells` (a label, not part of an arm's identity).",
+        f"# (The source's: {_str(spec.description or spec.name)}.)",
+        f"description = {_str(f'{FILL_IN}: what {name} is, in one line')}",
+        f"# {FILL_IN}: the condition the report files it under and titles it by: {conditions};",
+        f"# {CUSTOM_CONDITION} (as written) claims no paper table. (The source's: {_str(spec.condition)}.)",
+        f"condition = {_str(CUSTOM_CONDITION)}",
+    ]
+
+
+def template(spec: WorkcellSpec, name: str | None = None, fill_in: bool = False) -> str:
+    """Return ``spec`` as a commented TOML workcell file (named ``name`` if given).
+
+    With ``fill_in`` the description and condition are left for the user
+    (marked FILL IN), not copied from ``spec``.
+    """
     hx, hy = (h * 1000 for h in BENCH_HALF_M)
     mm = lambda v: v * 1000  # noqa: E731
     lines = [
@@ -40,10 +75,7 @@ def template(spec: WorkcellSpec, name: str | None = None) -> str:
         "",
         "# The workcell's name: tables, figure panels, file names and `report --workcell` use it.",
         f"name = {_str(name or spec.name)}",
-        "# One line for `twoterm workcells` (a label, not part of an arm's identity).",
-        f"description = {_str(spec.description or spec.name)}",
-        "# Label the report titles use: frontier, narrow, fixed, multi, held_out, second_policy, reach, carried.",
-        f"condition = {_str(spec.condition)}",
+        *_labels(spec, name or spec.name, fill_in),
         "# The task instruction handed to the policy.",
         f"instruction = {_str(spec.instruction)}",
         f"# The carried object: {', '.join(PAYLOADS)}.",
