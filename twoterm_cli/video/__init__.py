@@ -8,9 +8,10 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..store import Store
+from ..workcells.camera import CAMERAS, camera_view
 from .compose import annotated_frames, key_frames, side_by_side, write_mp4, write_strip
 from .resim import (FPS, RenderDependencyMissing, RenderMismatch, Rendered, StoredEpisode, check_match, find_arm,
-                    load_episode, render_arm, simulate)
+                    load_episode, nearest_module, render_arm, simulate)
 
 
 @dataclass
@@ -35,15 +36,20 @@ class VideoResult:
 
 def render_video(store: Store, arm: str, seed: int, out: Path, side_by_side_arm: str | None = None,
                  strip: Path | None = None, width: int = 320, height: int = 240, allowance_m: float = 0.020,
-                 strip_frames: int = 5) -> VideoResult:
+                 strip_frames: int = 5, camera: str = "overview", workcells: dict | None = None) -> VideoResult:
     """Re-simulate arm ``arm`` (and ``side_by_side_arm``) at ``seed``, check each against the store, write the video.
 
     ``arm`` is an arm id or a config-hash prefix. Each frame shows step,
     the nearest module's two terminal clearances, the slack, and on
     intervention steps a red border and the fallback's name; a HAZARD tag
-    marks states within ``allowance_m`` of both terminals. Raises
+    marks states within ``allowance_m`` of both terminals. ``camera`` is one
+    of :data:`~twoterm_cli.workcells.camera.CAMERAS` (``close`` frames the
+    module whose pair came nearest in the first arm's episode).
+    ``workcells`` caches built workcells across calls (the caller closes
+    them); without it they are built and closed here. Raises
     RenderMismatch if a re-simulation differs from its stored steps.
     """
+
     t0 = time.perf_counter()
     out = Path(out)
     if out.suffix.lower() != ".mp4":
@@ -55,11 +61,13 @@ def render_video(store: Store, arm: str, seed: int, out: Path, side_by_side_arm:
     refs = [arm] + ([side_by_side_arm] if side_by_side_arm is not None else [])
     # Every episode is found (and refused if absent) before the first one is simulated.
     stored = [load_episode(store, r, seed) for r in refs]
+    view = camera_view(camera, nearest_module(stored[0].true_clearance))
     columns, records, arms, render_s = [], [], [], 0.0
-    workcells: dict = {}
+    own = workcells is None
+    workcells = {} if own else workcells
     try:
         for st in stored:
-            rd = simulate(st.arm, seed, width, height, workcells)
+            rd = simulate(st.arm, seed, width, height, workcells, view)
             check_match(st, rd.record)
             render_s += rd.sim_s
             title = f"arm {st.arm_id}: {st.arm.label()}  seed {seed}"
@@ -67,8 +75,9 @@ def render_video(store: Store, arm: str, seed: int, out: Path, side_by_side_arm:
             records.append(rd.record)
             arms.append((st.arm_id, st.arm.label()))
     finally:
-        for wc in workcells.values():
-            wc.close()
+        if own:
+            for wc in workcells.values():
+                wc.close()
     frames = side_by_side(columns) if len(columns) > 1 else columns[0]
     out.parent.mkdir(parents=True, exist_ok=True)
     write_mp4(frames, out)
@@ -76,7 +85,8 @@ def render_video(store: Store, arm: str, seed: int, out: Path, side_by_side_arm:
     if strip is not None:
         Path(strip).parent.mkdir(parents=True, exist_ok=True)
         # Side by side, the arms' frames stay in rows: one row per key frame, the arms compared across.
-        write_strip(frames, picks, Path(strip), scale=0.75, vertical=len(columns) > 1)
+        # At full size: the overlay's text is sized to be legible at the frame's own size.
+        write_strip(frames, picks, Path(strip), vertical=len(columns) > 1)
     h, w = frames[0].shape[:2]
     return VideoResult(out, Path(strip) if strip else None, len(frames), (w, h), arms, picks,
                        sum(len(c) for c in columns), render_s, time.perf_counter() - t0)

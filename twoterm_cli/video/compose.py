@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +24,7 @@ def _pil():
     return Image, ImageDraw, ImageFont
 
 
+@functools.lru_cache(maxsize=16)
 def _font(size: int):
     _, _, ImageFont = _pil()
     try:
@@ -43,10 +45,12 @@ def overlay_lines(rec: EpisodeRecord, t: int, allowance_m: float) -> tuple[list[
         return [f"end  {n} steps  {done}", f"{rec.interventions} interventions"], False, False
     d = rec.true_clearance[t]  # (M, 2)
     m = int(np.argmin(d.max(axis=1)))
-    d1, d2 = d[m] * 1000
-    lines = [f"step {t:3d}   module {m}: d1 {d1:6.1f}  d2 {d2:6.1f} mm"]
+    c0, c1 = d[m] * 1000
+    where = f"  module {m}" if d.shape[0] > 1 else ""
+    # The terminals are named as the tables and the episode plot name them.
+    lines = [f"step {t}{where}  terminals {c0:.1f} / {c1:.1f} mm"]
     slack = rec.slack[t]
-    lines.append("slack  -  (no filter)" if not np.isfinite(slack) else f"slack {slack * 1000:7.1f} mm")
+    lines.append("slack -  (no filter)" if not np.isfinite(slack) else f"slack {slack * 1000:.1f} mm")
     rejected = bool(rec.rejected[t])
     if rejected:
         lines.append(f"INTERVENED: {rec.fallback[t]}")
@@ -54,26 +58,69 @@ def overlay_lines(rec: EpisodeRecord, t: int, allowance_m: float) -> tuple[list[
     return lines, rejected, hazard
 
 
-def annotate(frame: np.ndarray, title: str, lines: list[str], intervened: bool, hazard: bool) -> np.ndarray:
-    """Return ``frame`` with a title, the text lines, and markers drawn on it (a red border on interventions)."""
+#: Overlay text height in pixels: about a 20th of the frame, never under MIN_TEXT_PX where the frame's
+#: width allows it (a strip or video is looked at at its own size, so the text must be legible there).
+MIN_TEXT_PX, MAX_TEXT_PX = 11, 22
+_PAD = 5  # pixels of band left and right of the text
+
+
+def _measure():
+    Image, ImageDraw, _ = _pil()
+    return ImageDraw.Draw(Image.new("RGB", (1, 1)))
+
+
+def text_size(w: int, h: int, texts: list[str]) -> int:
+    """Return the overlay's font size (pixels) for a w x h frame: h/20 within [MIN_TEXT_PX, MAX_TEXT_PX], smaller
+    only as far as needed for the longest word of ``texts`` to fit the width (never under 8); lines wrap at words."""
+    size = min(MAX_TEXT_PX, max(MIN_TEXT_PX, h // 20))
+    words = [x for t in texts for x in t.split()]
+    probe = _measure()
+    while size > 8 and max((probe.textlength(x, font=_font(size)) for x in words), default=0) > w - 2 * _PAD:
+        size -= 1
+    return size
+
+
+def wrap(text: str, size: int, width: int) -> list[str]:
+    """Return ``text`` broken at spaces into lines that fit ``width`` pixels at font ``size``."""
+    probe, font = _measure(), _font(size)
+    out: list[str] = []
+    for word in text.split(" "):
+        if out and probe.textlength(f"{out[-1]} {word}", font=font) <= width - 2 * _PAD:
+            out[-1] = f"{out[-1]} {word}"
+        else:
+            out.append(word)
+    return [line for line in out if line.strip()] or [""]
+
+
+def annotate(frame: np.ndarray, title: str, lines: list[str], intervened: bool, hazard: bool,
+             size: int | None = None) -> np.ndarray:
+    """Return ``frame`` with a title, the text lines, and markers drawn on it (a red border on interventions).
+
+    ``size`` is the font size in pixels (by default :func:`text_size` of these texts); a line too long for
+    the frame wraps at spaces.
+    """
     Image, ImageDraw, _ = _pil()
     h, w = frame.shape[:2]
     img = Image.fromarray(frame)
     draw = ImageDraw.Draw(img)
-    size = max(9, h // 22)
-    font, small = _font(size), _font(max(8, size - 1))
-    draw.rectangle([0, 0, w, size + 6], fill=BAND_RGB)
-    draw.text((4, 2), title, fill=TEXT_RGB, font=font)
-    y0 = h - (len(lines) * (size + 3)) - 6
+    if size is None:
+        size = text_size(w, h, [title, *lines])
+    font, step = _font(size), size + 3
+    top = wrap(title, size, w)
+    band = len(top) * step + 4
+    draw.rectangle([0, 0, w, band], fill=BAND_RGB)
+    for i, line in enumerate(top):
+        draw.text((_PAD, 2 + i * step), line, fill=TEXT_RGB, font=font)
+    bottom = [(piece, line.startswith("INTERVENED")) for line in lines for piece in wrap(line, size, w)]
+    y0 = h - len(bottom) * step - 6
     draw.rectangle([0, y0, w, h], fill=BAND_RGB)
-    for i, line in enumerate(lines):
-        colour = INTERVENE_RGB if line.startswith("INTERVENED") else TEXT_RGB
-        draw.text((4, y0 + 3 + i * (size + 3)), line, fill=colour, font=small)
+    for i, (line, red) in enumerate(bottom):
+        draw.text((_PAD, y0 + 3 + i * step), line, fill=INTERVENE_RGB if red else TEXT_RGB, font=font)
     if hazard:
         label = "HAZARD"
         tw = draw.textlength(label, font=font)
-        draw.rectangle([w - tw - 10, size + 8, w - 2, 2 * size + 14], fill=HAZARD_RGB)
-        draw.text((w - tw - 6, size + 10), label, fill=BAND_RGB, font=font)
+        draw.rectangle([w - tw - 10, band + 2, w - 2, band + size + 8], fill=HAZARD_RGB)
+        draw.text((w - tw - 6, band + 4), label, fill=BAND_RGB, font=font)
     if intervened:
         b = max(3, h // 60)
         for k in range(b):
@@ -82,8 +129,13 @@ def annotate(frame: np.ndarray, title: str, lines: list[str], intervened: bool, 
 
 
 def annotated_frames(frames: list[np.ndarray], rec: EpisodeRecord, title: str, allowance_m: float) -> list[np.ndarray]:
-    """Return every frame with its overlay."""
-    return [annotate(f, title, *overlay_lines(rec, t, allowance_m)) for t, f in enumerate(frames)]
+    """Return every frame with its overlay, in one font size for the whole episode (the text does not jump)."""
+    if not frames:
+        return []
+    h, w = frames[0].shape[:2]
+    overlays = [overlay_lines(rec, t, allowance_m) for t in range(len(frames))]
+    size = text_size(w, h, [title, "HAZARD", *{line for lines, _, _ in overlays for line in lines}])
+    return [annotate(f, title, *ov, size=size) for f, ov in zip(frames, overlays)]
 
 
 def side_by_side(columns: list[list[np.ndarray]]) -> list[np.ndarray]:

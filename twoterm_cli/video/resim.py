@@ -129,11 +129,20 @@ class _FramedWorkcell:
         return obs
 
 
-def simulate(arm: ArmConfig, seed: int, width: int = 320, height: int = 240, workcells: dict | None = None) -> Rendered:
+def nearest_module(true_clearance: np.ndarray) -> int:
+    """Return the module whose pair came nearest (smallest larger-of-two clearance over the steps); 0 if none."""
+    if true_clearance.size == 0 or np.isnan(true_clearance).all():
+        return 0
+    return int(np.nanargmin(np.nanmin(np.nanmax(true_clearance, axis=2), axis=0)))
+
+
+def simulate(arm: ArmConfig, seed: int, width: int = 320, height: int = 240, workcells: dict | None = None,
+             view=None) -> Rendered:
     """Return arm ``arm``'s episode at ``seed`` simulated again from its identity, with one frame per step.
 
     ``workcells`` caches built workcells between calls (arms of one workcell
     and backend share one, as in the executor); they are the caller's to close.
+    ``view`` is the camera's :class:`~twoterm_cli.workcells.camera.View` (by default the overview).
     """
     from ..episodes import run_episode
     from ..policies.registry import make_policy
@@ -151,7 +160,7 @@ def simulate(arm: ArmConfig, seed: int, width: int = 320, height: int = 240, wor
         cache[key] = Workcell(spec, camera=bool(policy.needs_image), backend=arm.backend)
     wc = cache[key]
     try:
-        cam = WorkcellCamera(wc, width, height)
+        cam = WorkcellCamera(wc, width, height) if view is None else WorkcellCamera(wc, width, height, view)
         try:
             framed = _FramedWorkcell(wc, cam)
             t0 = time.perf_counter()

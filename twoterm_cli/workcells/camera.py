@@ -30,12 +30,46 @@ class RenderUnavailable(TwotermError):
 
 @dataclass(frozen=True)
 class View:
-    """Where the free camera looks: a point above the modules, from a distance, azimuth and elevation (degrees)."""
+    """Where the free camera looks: a point above the modules, from a distance, azimuth and elevation (degrees).
+
+    ``frame`` chooses what the point and distance are: ``modules`` (the
+    modules' centroid, ``lookat_above_m`` above the bench, at ``distance_m``),
+    ``busbars`` (the midpoint of module ``module``'s two busbars, from a
+    distance that makes the pair span ``pair_share`` of the frame's width,
+    looking across the terminal axis), or ``fixed`` (the model's own camera
+    ``camera_name``, e.g. robosuite's agentview).
+    """
 
     distance_m: float = 0.85
     azimuth_deg: float = 150.0
     elevation_deg: float = -22.0
     lookat_above_m: float = 0.17  # above the bench, at the modules' centroid
+    frame: str = "modules"  # modules | busbars | fixed
+    module: int = 0  # busbars: which module
+    pair_share: float = 0.3  # busbars: the pair's outer extent over the frame's width
+    camera_name: str = ""  # fixed: a camera of the model
+
+
+#: The views ``twoterm render --camera`` names. overview: the whole scene around the modules (the default);
+#: top: straight down on the bench; close: framed on one module, so its busbars (8 mm along the terminal
+#: axis on the built-in modules) are about 10 pixels wide at 320 pixels; agentview: robosuite's front camera,
+#: the view OpenVLA's policies see.
+CAMERAS = ("overview", "top", "close", "agentview")
+
+
+def camera_view(name: str, module: int = 0) -> View:
+    """Return the :class:`View` of a ``--camera`` name (``close`` framed on ``module``)."""
+    if name == "overview":
+        return View()
+    if name == "top":
+        return View(distance_m=1.25, azimuth_deg=180.0, elevation_deg=-89.9, lookat_above_m=0.0)
+    if name == "close":
+        return View(azimuth_deg=0.0, elevation_deg=-28.0, frame="busbars", module=int(module))
+    if name == "agentview":
+        return View(frame="fixed", camera_name="agentview")
+    from ..errors import InputError
+
+    raise InputError(f"--camera must be one of {', '.join(CAMERAS)}, got {name!r}")
 
 
 def gl_backend() -> str:
@@ -72,8 +106,33 @@ class WorkcellCamera:
         self._aim()
 
     def _aim(self) -> None:
+        import mujoco
+
         env, v = self.workcell.env, self.view
         d = self.workcell.sim.data._data
+        if v.frame == "fixed":
+            model = self.workcell.sim.model._model
+            cid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, v.camera_name)
+            if cid < 0:
+                raise ValueError(f"the workcell's model has no camera {v.camera_name!r}")
+            self.camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+            self.camera.fixedcamid = cid
+            return
+        self.camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+        if v.frame == "busbars" and len(env.terminal_geoms):
+            pair = np.asarray(env.terminal_geoms[min(v.module, len(env.terminal_geoms) - 1)], dtype=int)
+            a, b = (np.array(d.geom_xpos[g]) for g in pair)
+            axis = b - a
+            half_along = float(np.abs(self.workcell.sim.model._model.geom_size[pair[0]][0]))
+            extent = float(np.linalg.norm(axis[:2])) + 2 * half_along  # outer faces of the two busbars
+            fovy = float(self.workcell.sim.model._model.vis.global_.fovy)
+            visible = 2 * np.tan(np.radians(fovy) / 2) * self.width / self.height  # frame width per metre of distance
+            self.camera.lookat[:] = (a + b) / 2
+            self.camera.distance = max(0.08, extent / v.pair_share / visible)
+            # Look across the terminal axis, so the two busbars and the gap between them face the camera.
+            self.camera.azimuth = float(np.degrees(np.arctan2(axis[1], axis[0]))) - 90.0 + v.azimuth_deg
+            self.camera.elevation = v.elevation_deg
+            return
         centres = np.array([d.xpos[b] for b in env.module_bodies]) if env.module_bodies else np.zeros((1, 3))
         look = centres.mean(axis=0)
         look[2] = env.table_offset[2] + v.lookat_above_m
