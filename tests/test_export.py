@@ -134,6 +134,8 @@ def test_filters_and_bad_input(db, tmp_path):
     path, ids = db
     rows = _export_csv(db, "--arms", f"{ids['plain']},{ids['comp']}")
     assert {int(r["arm_id"]) for r in rows} == {ids["plain"], ids["comp"]}
+    assert len(_export_csv(db, "--workcell", "frontier_bench", "--policy", "scripted")) == 10
+    assert _export_csv(db, "--workcell", "narrow_pair") == [] and _export_csv(db, "--policy", "bc") == []
     runner = CliRunner()
     for args, message in ((["--allowance", "-1"], "--allowance must be"), (["--format", "xlsx"], "--format must be one of"),
                           (["--format", "parquet"], "needs a file"), (["--arms", "a,b"], "--arms must be arm ids"),
@@ -192,6 +194,10 @@ def test_every_column_is_documented(db):
     named = set(re.findall(r"`([a-z_]+)`", section))
     path, _ = db
     cols = write_export(open_store(str(path), readonly=True), 0.02, io.StringIO()).columns
+    from twoterm_cli.report.export import ARM_COLUMN_TYPES, arm_columns
+
+    for i, c in enumerate(ARMS.values()):  # every column an arm has is typed, or a parameter column
+        assert all(k in ARM_COLUMN_TYPES or k.startswith(("fallback_", "extra_")) for k in arm_columns(i, c))
     for k in cols:
         prefix = next((p for p in ("fallback_", "extra_") if k.startswith(p)), None)
         assert k in named or (prefix and f"{prefix}<" in section), k

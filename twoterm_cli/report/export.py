@@ -116,11 +116,8 @@ def arm_columns(arm_id: int, c: ArmConfig) -> dict:
 
 
 def _select_arms(store: Store, workcell: str | None, policy: str | None, arm_ids: list[int] | None) -> list[tuple[int, ArmConfig]]:
-    q = select(Arm.id, Arm.config_json).order_by(Arm.id)
-    if workcell:
-        q = q.where(Arm.workcell == workcell)
-    if policy:
-        q = q.where(Arm.policy == policy)
+    given = [(Arm.workcell, workcell), (Arm.policy, policy)]
+    q = select(Arm.id, Arm.config_json).where(*(col == v for col, v in given if v)).order_by(Arm.id)
     if arm_ids is not None:
         q = q.where(Arm.id.in_(list(arm_ids)))
     with store.engine.connect() as conn, wrap_db_errors(store.display_url):
@@ -144,18 +141,15 @@ def _hazard_steps_query(ids: list[int], allowance_m: float):
 
 
 def export_columns(arms: list[tuple[int, ArmConfig]]) -> list[str]:
-    """Return the export's column names for these arms (the union of their parameter columns, in a stable order)."""
-    cols: list[str] = []
+    """Return the export's column names for these arms: every arm's columns, each fallback's and policy option's
+    parameters (fallback_*, extra_*: the union over the arms, sorted) in their places, then the episode's."""
+    extra: set[str] = set()
     for i, c in arms:
-        for k in arm_columns(i, c):
-            if k not in cols:
-                cols.append(k)
-    # Parameter columns of one fallback or policy (fallback_*, extra_*) sit with their kind, whichever arm came first.
-    fixed = [k for k in cols if not k.startswith(("fallback_", "extra_"))]
-    fb = sorted(k for k in cols if k.startswith("fallback_"))
-    ex = sorted(k for k in cols if k.startswith("extra_"))
+        extra |= {k for k in arm_columns(i, c) if k not in ARM_COLUMN_TYPES}
+    fixed = list(ARM_COLUMN_TYPES)
     at = fixed.index("fallback") + 1
-    return fixed[:at] + fb + fixed[at:] + ex + list(EPISODE_COLUMNS)
+    return (fixed[:at] + sorted(k for k in extra if k.startswith("fallback_")) + fixed[at:]
+            + sorted(k for k in extra if k.startswith("extra_")) + list(EPISODE_COLUMNS))
 
 
 def iter_episode_rows(store: Store, allowance_m: float, arms: list[tuple[int, ArmConfig]]) -> Iterator[dict]:
