@@ -89,6 +89,13 @@ def test_gallery_of_hazard_episodes(db, tmp_path):
     assert f'src="{mp4.name}"' in page and f'src="{png.name}"' in page and "seed 7" in page and "camera close" in page
     assert "hazard at 1000 mm" in page and "http" not in page  # the page refers to no other host
     assert len(list(imageio.imiter(mp4))) == STEPS + 1 and imageio.imread(png).shape[0] == H
+    # The library reports progress before each episode and at the end (the CLI's progress bar draws it).
+    from twoterm_cli.video.gallery import render_gallery
+
+    calls = []
+    res = render_gallery(open_store(str(db), readonly=True), "2", "hazard", tmp_path / "g3", limit=1, allowance_m=1.0,
+                         camera="top", width=W, height=H, progress=lambda *a: calls.append(a))
+    assert calls == [(0, 1, SEED), (1, 1, -1)] and res.matching == 1 and res.entries[0].pick.seed == SEED
     # At 20 mm there is no hazard episode, and discordance needs another arm: each says so in one line.
     for args, message in ((["--where", "hazard"], "has no hazard episodes at 20 mm"),
                           (["--where", "discordant:2"], "no seeds where arms 1 and 2 differ on hazard"),
