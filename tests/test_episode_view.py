@@ -166,3 +166,17 @@ def test_plot_without_hazard_shades_nothing(db):
         assert fig.axes[0].get_ylim()[0] < 5.0 < fig.axes[0].get_ylim()[1]  # the allowance line is inside too
     finally:
         plt.close(fig)
+
+
+def test_an_episode_that_failed_at_once_still_plots(tmp_path):
+    import warnings
+
+    from twoterm_cli.episode_view import plot_traces
+
+    store = open_store(str(tmp_path / "f.db"))
+    arm = store.arm_id(ArmConfig("w", "scripted", "conjunctive", 0.03, None, "retreat"))
+    store.record(store.start_run("synthetic", []), arm, type(synthetic_record(0)).failed(0, "physics went unstable", 1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no singular axis limits
+        out = plot_traces([load_trace(open_store(str(tmp_path / "f.db"), readonly=True), arm, 0)], tmp_path / "f.png", 0.02)
+    assert out.read_bytes()[:4] == b"\x89PNG"

@@ -228,7 +228,7 @@ def trace_figure(traces: list[EpisodeTrace], allowance_m: float, width_in: float
                        if many else ["filter" if base.arm.filtered else "no filter"], fontsize=8)
     iv.set_ylabel("interventions", fontsize=8)
     iv.grid(True, axis="x", lw=0.3, alpha=0.5)
-    n = max((tr.steps for tr in traces), default=0)
+    n = max((tr.steps for tr in traces), default=0) or 1  # an episode that failed at once has no steps
     axes[0].set_xlim(-0.5 - 0.01 * n, n - 0.5 + 0.01 * n)
     iv.set_xlabel(f"control step (20 Hz; {base.steps / 20:.1f} s in all)")
     handles, labels = [], []
