@@ -201,3 +201,16 @@ def test_every_column_is_documented(db):
     for k in cols:
         prefix = next((p for p in ("fallback_", "extra_") if k.startswith(p)), None)
         assert k in named or (prefix and f"{prefix}<" in section), k
+
+
+def test_library_refuses_a_bad_allowance_before_writing(db, tmp_path):
+    from twoterm_cli.errors import InputError
+
+    path, _ = db
+    buf, out = io.StringIO(), tmp_path / "never.csv"
+    for bad in (float("nan"), -0.001, True):
+        with pytest.raises(InputError, match="allowance"):
+            write_export(open_store(str(path), readonly=True), bad, buf)
+        with pytest.raises(InputError, match="allowance"):
+            write_export(open_store(str(path), readonly=True), bad, out)
+    assert buf.getvalue() == "" and not out.exists() and not list(tmp_path.iterdir())

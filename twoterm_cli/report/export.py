@@ -152,6 +152,12 @@ def export_columns(arms: list[tuple[int, ArmConfig]]) -> list[str]:
             + sorted(k for k in extra if k.startswith("extra_")) + list(EPISODE_COLUMNS))
 
 
+def _check_allowance(allowance_m: float) -> None:
+    if isinstance(allowance_m, bool) or not (isinstance(allowance_m, (int, float)) and math.isfinite(allowance_m)
+                                             and allowance_m >= 0):
+        raise InputError(f"the allowance must be a finite number >= 0 m, got {allowance_m!r}")
+
+
 def iter_episode_rows(store: Store, allowance_m: float, arms: list[tuple[int, ArmConfig]]) -> Iterator[dict]:
     """Yield one dict per stored episode of ``arms`` (ordered by arm id, then seed), scored at ``allowance_m``.
 
@@ -159,8 +165,7 @@ def iter_episode_rows(store: Store, allowance_m: float, arms: list[tuple[int, Ar
     are None for an episode that ended in a simulation error (its steps, if
     any, are not an episode's outcome).
     """
-    if not (isinstance(allowance_m, (int, float)) and math.isfinite(allowance_m) and allowance_m >= 0):
-        raise InputError(f"the allowance must be a finite number >= 0 m, got {allowance_m!r}")
+    _check_allowance(allowance_m)
     if not arms:
         return
     by_id = {i: arm_columns(i, c) for i, c in arms}
@@ -272,6 +277,7 @@ def write_export(store: Store, allowance_m: float, out: str | Path | IO[str], fm
     file is written whole or not at all: it is built beside ``out`` and
     moved into place at the end.
     """
+    _check_allowance(allowance_m)  # before a header or a file is written
     if fmt not in FORMATS:
         raise InputError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
     if fmt == "parquet":
