@@ -9,6 +9,7 @@ import typer
 from .. import __version__
 from . import db as _db
 from . import episode as _episode
+from . import export as _export
 from . import experiments as _ex
 from . import policy as _policy
 from . import power as _power
@@ -39,7 +40,7 @@ app.add_typer(_policy.app, name="policy")
 app.command("sql")(_sql.sql)
 app.command("render")(_render.render)
 app.command("episode")(_episode.episode)
-app.command("export")(__import__(f"{__name__}.export", fromlist=["export"]).export)
+app.command("export")(_export.export)
 
 
 def _version(value: bool) -> None:
