@@ -109,7 +109,7 @@ def test_frontier_table_numbers_in_all_formats(synthetic_db):
     assert "\\toprule" in tex and "Conjunctive & 20 & -- & retreat & 0.400 & 0.100 & 10.0\\% &" in tex
     # The display formats keep p with its discordant counts and the MDD.
     conj = next(r for r in t.rows if r[0] == "Conjunctive")
-    assert conj[9] == f"{mcnemar_exact(3, 0):.3f} (3/0)"
+    assert conj[10] == f"{mcnemar_exact(3, 0):.3f} (3/0)"
     assert t.title.endswith("(n = 10)")
     assert any("too few for any test to detect a difference of 0.1" in n for n in t.notes)
 
@@ -487,7 +487,7 @@ def test_report_run_keeps_the_baseline_an_earlier_run_stored(tmp_path):
     assert sorted(a.id for a in arms) == sorted([base, two])
     (t,) = [t for t in build_report(arms, 0.020) if t.key.startswith("frontier_")]
     row = next(r for r in t.rows if r[0] == "Two-site")
-    assert row[9] == f"{mcnemar_exact(5, 0):.3f} (5/0)"  # hazard 6/10 unfiltered vs 1/10
+    assert row[10] == f"{mcnemar_exact(5, 0):.3f} (5/0)"  # hazard 6/10 unfiltered vs 1/10
     r = CliRunner().invoke(app, ["report", "--db", str(db), "--run", str(second)], env={"COLUMNS": "250"})
     assert r.exit_code == 0 and "No filter" in r.output and "(5/0)" in r.output
 

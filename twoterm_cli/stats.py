@@ -1,4 +1,11 @@
-"""Statistics on matched seeds: McNemar's exact test, paired comparisons, Wilson intervals."""
+"""Statistics on matched seeds: McNemar's exact test, paired comparisons, Wilson intervals.
+
+The paired difference of two rates gets Newcombe's hybrid score interval for
+paired proportions (Newcombe 1998, Statistics in Medicine 17:2635, method 10;
+the "square-and-add" interval of Fagerland, Lydersen & Laake, Statistical
+Analysis of Contingency Tables, ch. 8): the Wilson intervals of the two rates
+combined with the estimated correlation of the paired outcomes.
+"""
 
 from __future__ import annotations
 
@@ -47,6 +54,53 @@ class Paired:
     def difference(self) -> float:
         """Return rate_b - rate_a."""
         return self.rate_b - self.rate_a
+
+    @property
+    def both(self) -> int:
+        """Return the pairs in which both arms had the outcome."""
+        return round(self.rate_a * self.pairs) - self.b if self.pairs else 0
+
+    def interval(self, level: float = 0.95) -> tuple[float, float] | None:
+        """Return Newcombe's method-10 interval for rate_b - rate_a (None without pairs)."""
+        if not self.pairs:
+            return None
+        both = self.both
+        return paired_difference_interval(both, self.b, self.c, self.pairs - both - self.b - self.c, level)
+
+
+def paired_difference_interval(both: int, b: int, c: int, neither: int, level: float = 0.95) -> tuple[float, float]:
+    """Return Newcombe's hybrid score interval (method 10) for P(B) - P(A) from a paired 2x2 table.
+
+    ``both``: pairs where A and B had the outcome; ``b``: only A; ``c``: only B;
+    ``neither``. Each rate's Wilson interval is combined with the correlation
+    phi of the paired outcomes, estimated with Newcombe's continuity
+    correction: (AD - BC - n/2) / sqrt(margins) when AD - BC > n/2, 0 when
+    0 <= AD - BC <= n/2, (AD - BC) / sqrt(margins) below 0, and 0 when a
+    margin is empty.
+    """
+    cells = [int(x) for x in (both, b, c, neither)]
+    if min(cells) < 0:
+        raise ValueError(f"paired counts must be >= 0, got {cells}")
+    both, b, c, neither = cells
+    n = both + b + c + neither
+    if n == 0:
+        raise ValueError("a paired difference needs at least one pair")
+    ka, kb = both + b, both + c  # A's and B's outcomes
+    pa, pb = ka / n, kb / n
+    la, ua = wilson(ka, n, level)
+    lb, ub = wilson(kb, n, level)
+    margins = ka * (n - ka) * kb * (n - kb)
+    phi = 0.0
+    if margins:
+        cross = both * neither - b * c
+        if cross > n / 2:
+            phi = (cross - n / 2) / margins ** 0.5
+        elif cross < 0:
+            phi = cross / margins ** 0.5
+    d = pb - pa
+    lo = d - ((pb - lb) ** 2 - 2 * phi * (pb - lb) * (ua - pa) + (ua - pa) ** 2) ** 0.5
+    hi = d + ((ub - pb) ** 2 - 2 * phi * (ub - pb) * (pa - la) + (pa - la) ** 2) ** 0.5
+    return max(-1.0, lo), min(1.0, hi)
 
 
 def paired(a: Mapping[int, bool], b: Mapping[int, bool]) -> Paired:

@@ -1,10 +1,13 @@
-"""Matched comparisons as the tables print and export them: p, discordant counts, minimum detectable difference.
+"""Matched comparisons as the tables print and export them: p, discordant counts, MDD, paired difference.
 
 A p-value alone cannot tell "no difference" from "too few episodes to see
 one", so every comparison carries its discordant counts (b, c) and the
 minimum detectable difference (MDD): the smallest difference of the two
 rates that McNemar's exact test would detect with 80% power on the same
-number of matched episodes, at the discordance rate (b + c) / n observed.
+number of matched episodes, at the discordance rate (b + c) / n observed. Beside them stands the paired
+difference of the two rates (this arm minus the reference) with its 95%
+interval: Newcombe's hybrid score interval for paired proportions
+(:func:`twoterm_cli.stats.paired_difference_interval`).
 """
 
 from __future__ import annotations
@@ -68,10 +71,24 @@ class Comparison:
         m = self.mdd
         return "none" if m is None else f"{m:.3f}"
 
+    @property
+    def interval(self) -> tuple[float, float] | None:
+        """Return the 95% interval of the paired difference (this arm minus the reference)."""
+        return self.result.interval(1 - ALPHA)
+
+    def diff_cell(self) -> str:
+        """Return "d [lo, hi]": the paired difference and its 95% interval."""
+        ci = self.interval
+        if ci is None:
+            return "--"
+        return f"{signed(self.result.difference)} [{signed(ci[0])}, {signed(ci[1])}]"
+
     def record(self, name: str) -> dict:
-        """Return the CSV columns p_<name>, b_<name>, c_<name>, mdd_<name>."""
+        """Return the CSV columns p_, b_, c_, mdd_, d_, d_lo_, d_hi_<name>."""
         r = self.result
-        return {f"p_{name}": r.p, f"b_{name}": r.b, f"c_{name}": r.c, f"mdd_{name}": self.mdd}
+        ci = self.interval or (None, None)
+        return {f"p_{name}": r.p, f"b_{name}": r.b, f"c_{name}": r.c, f"mdd_{name}": self.mdd,
+                f"d_{name}": r.difference if r.pairs else None, f"d_lo_{name}": ci[0], f"d_hi_{name}": ci[1]}
 
 
 def compare(ref: Mapping[int, bool] | None, arm: Mapping[int, bool]) -> Comparison | None:
@@ -80,12 +97,18 @@ def compare(ref: Mapping[int, bool] | None, arm: Mapping[int, bool]) -> Comparis
 
 
 def cells(c: Comparison | None) -> list[str]:
-    """Return the two cells of a comparison (p with b/c, MDD); "--" for none."""
-    return ["--", "--"] if c is None else [c.p_cell(), c.mdd_cell()]
+    """Return the three cells of a comparison (p with b/c, MDD, difference with its interval); "--" for none."""
+    return ["--", "--", "--"] if c is None else [c.p_cell(), c.mdd_cell(), c.diff_cell()]
+
+
+def columns(what: str, mdd: str = "MDD", diff: str = "d") -> list[str]:
+    """Return the three column headers of a comparison: "p <what> (b/c)", the MDD's and the difference's."""
+    return [f"p {what} (b/c)", mdd, f"{diff} [95% CI]"]
 
 
 def empty_record(name: str) -> dict:
-    return {f"p_{name}": None, f"b_{name}": None, f"c_{name}": None, f"mdd_{name}": None}
+    return {f"p_{name}": None, f"b_{name}": None, f"c_{name}": None, f"mdd_{name}": None,
+            f"d_{name}": None, f"d_lo_{name}": None, f"d_hi_{name}": None}
 
 
 def record(name: str, c: Comparison | None) -> dict:
@@ -100,7 +123,14 @@ def outcome(name: str, k: int, n: int) -> dict:
 
 MDD_NOTE = ("p (b/c): McNemar exact p and the discordant pairs, b where only the reference had the outcome, c where only "
             "this arm did; MDD: smallest difference detectable with 80% power on these n pairs at the observed "
-            "discordance (b + c)/n (none: no difference is detectable at that discordance)")
+            "discordance (b + c)/n (none: no difference is detectable at that discordance); d [95% CI]: this arm's rate "
+            "minus the reference's on the matched pairs, (c - b)/n, with Newcombe's hybrid score interval for paired "
+            "proportions (Newcombe 1998, method 10)")
+
+
+def signed(x: float) -> str:
+    """Return a signed rate difference at the tables' three decimals."""
+    return f"{x:+.3f}"
 
 
 def pval(p: float | None) -> str:

@@ -78,7 +78,8 @@ def render(sections: list[Section], title: str, source: str) -> str:
         f"<h1>{e(title)}</h1>",
         f"<p>{e(source)}; written {e(stamp)}. Rates are on the seeds every arm of a table shares; p-values are "
         "McNemar's exact test on those matched pairs, with the discordant counts (b/c) and the minimum detectable "
-        "difference (MDD) at 80% power. Error bars: 95% Wilson intervals.</p>",
+        "difference (MDD) at 80% power, and the paired difference of the rates with its 95% interval (Newcombe's "
+        "hybrid score interval for paired proportions). Error bars: 95% Wilson intervals.</p>",
         f'<ol class="toc">{toc}</ol>',
     ]
     for s in sections:

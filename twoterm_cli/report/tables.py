@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 from ..arms import ArmConfig
 from ..filter.registry import FALLBACKS, label, occupancy_predicates
-from .compare import MDD_NOTE, cells, compare, outcome, pct, power_note, pp, pval, record
+from .compare import MDD_NOTE, cells, columns, compare, outcome, pct, power_note, pp, pval, record
 from ..policies.registry import label as policy_label
 from ..workcells.spec import WorkcellError, WorkcellSpec, load
 from .data import ArmData, noise_operating_points, pooled_activations
@@ -204,8 +204,8 @@ def arms_table(arms: list[ArmData], allowance_m: float, key: str, title: str, wo
     members = arms
     arms = _restrict(arms, seeds)
     base = _base(arms)
-    cols = ["Predicate", "Margin mm", "Floor mm", "Fallback", "Success", "Hazard", "Interv.", "p success (b/c)",
-            "MDD success", "p hazard (b/c)", "MDD hazard"]
+    cols = ["Predicate", "Margin mm", "Floor mm", "Fallback", "Success", "Hazard", "Interv.",
+            *columns("success", "MDD success", "d success"), *columns("hazard", "MDD hazard", "d hazard")]
     rows, vals, recs = [], [], []
     for a in sorted(arms, key=_sort_key):
         c = a.config
@@ -295,13 +295,13 @@ def fallback_tables(arms: list[ArmData], allowance_m: float) -> list[TableData]:
         members = [a for v in points.values() for a in v] + ([base] if base else [])
         seeds = _matched(members)
         rmembers = {a.id: a for a in _restrict(members, seeds)}
-        cols = ["Predicate", "Fallback", "Success", "Hazard", "Interv.", "Held", "No direction", "p success vs retreat (b/c)",
-                "MDD", "p hazard vs retreat (b/c)", "MDD", "p hazard vs none (b/c)", "MDD"]
+        cols = ["Predicate", "Fallback", "Success", "Hazard", "Interv.", "Held", "No direction",
+                *columns("success vs retreat"), *columns("hazard vs retreat"), *columns("hazard vs none")]
         ctx = _context(wc, pol, allowance_m, len(seeds))
         rows, vals, recs = [], [], []
         if base:
             b = rmembers[base.id]
-            rows.append(["No filter", "", rate(b.success_rate()), rate(b.hazard_rate(allowance_m)), "--", "--", "--", *["--"] * 6])
+            rows.append(["No filter", "", rate(b.success_rate()), rate(b.hazard_rate(allowance_m)), "--", "--", "--", *["--"] * 9])
             vals.append({"arm_id": b.id, "fallback": None, "success": b.success_rate(), "hazard": b.hazard_rate(allowance_m)})
             recs.append({**ctx, **_arm_record(b), **_rates_record(b, allowance_m), "held": None, "no_direction": None,
                          **record("success_vs_retreat", None), **record("hazard_vs_retreat", None), **record("hazard_vs_none", None)})
@@ -350,12 +350,12 @@ def noise_tables(arms: list[ArmData], allowance_m: float) -> list[TableData]:
         members = [a for v in ops.values() for a in v] + ([base] if base else [])
         seeds = _matched(members)
         r = {a.id: a for a in _restrict(members, seeds)}
-        cols = ["Filter", "Success", "Hazard", "Interv.", "p hazard vs exact (b/c)", "MDD", "p hazard vs none (b/c)", "MDD"]
+        cols = ["Filter", "Success", "Hazard", "Interv.", *columns("hazard vs exact"), *columns("hazard vs none")]
         ctx = _context(wc, pol, allowance_m, len(seeds))
         rows, vals, recs = [], [], []
         if base:
             b = r[base.id]
-            rows.append(["No filter", rate(b.success_rate()), rate(b.hazard_rate(allowance_m)), "--", *["--"] * 4])
+            rows.append(["No filter", rate(b.success_rate()), rate(b.hazard_rate(allowance_m)), "--", *["--"] * 6])
             vals.append({"arm_id": b.id, "success": b.success_rate(), "hazard": b.hazard_rate(allowance_m)})
             recs.append({**ctx, **_arm_record(b), **_rates_record(b, allowance_m), **record("hazard_vs_exact", None),
                          **record("hazard_vs_none", None)})
@@ -422,8 +422,8 @@ def carried_table(arms: list[ArmData], allowance_m: float = CARRIED_ALLOWANCE_M)
     groups = {k: v for k, v in groups.items() if any(a.config.filtered for a in v)}
     if not groups:
         return None
-    cols = ["Object", "Workcell", "n", "Filter", "Success", "Hazard", "Interv.", "p success (b/c)", "MDD success",
-            "p hazard (b/c)", "MDD hazard"]
+    cols = ["Object", "Workcell", "n", "Filter", "Success", "Hazard", "Interv.",
+            *columns("success", "MDD success", "d success"), *columns("hazard", "MDD hazard", "d hazard")]
     rows, vals, recs, notes_n, members_all, seeds_all = [], [], [], [], [], set()
     smallest = None
     for (wc, pol), group in sorted(groups.items()):
