@@ -109,3 +109,127 @@ def test_every_comparison_cell_has_the_paired_difference(frontier_db):
     assert float(rec["d_lo_success"]) == pytest.approx(lo_s) and float(rec["d_hi_success"]) == pytest.approx(hi_s)
     assert any("Newcombe" in n for n in t.notes)
     assert "d hazard [95% CI]" in to_markdown(t)
+
+
+def _arm(store, run, cfg, outcomes, interventions=0):
+    """Store one arm's episodes: outcomes is {seed: (success, tightest clearance m)}."""
+    arm = store.arm_id(cfg)
+    for s, (succ, tight) in outcomes.items():
+        store.record(run, arm, synthetic_record(s, steps=20, tightest=tight, success=succ, interventions=interventions))
+    return arm
+
+
+HZ, SAFE = 0.012, 0.045  # a tightest clearance inside / outside the 20 mm allowance (SAFE is inside 50 mm)
+
+
+@pytest.fixture
+def fixed_db(tmp_path):
+    """Two fixed benches, 10 seeds each: unfiltered, conjunctive 20, single-terminal 10/20, midpoint 20, contact."""
+    store = open_store(tmp_path / "fixed.db")
+    run = store.start_run("synthetic", [])
+    for w, shift in (("fixed_bench_72", 0), ("fixed_bench_38", 1)):
+        cfg = lambda p=None, m=None: ArmConfig(w, "scripted", p or "none", m, None, "retreat" if p else None)
+        _arm(store, run, cfg(), {s: (s < 6, HZ if s < 4 else SAFE) for s in range(10)})
+        _arm(store, run, cfg("conjunctive", 0.02), {s: (s < 5, HZ if s == shift else SAFE) for s in range(10)}, 2)
+        # single-terminal 10 mm: hazard 3 per bench (far from the reference's 1); 20 mm: 1 on bench 72, 2 on 38.
+        _arm(store, run, cfg("single_terminal", 0.01), {s: (s < 4, HZ if s < 3 else SAFE) for s in range(10)}, 3)
+        _arm(store, run, cfg("single_terminal", 0.02), {s: (s < 2, HZ if s <= shift else SAFE) for s in range(10)}, 5)
+        _arm(store, run, cfg("midpoint", 0.02), {s: (s < 1, SAFE) for s in range(10)}, 9)
+        _arm(store, run, cfg("contact"), {s: (s < 3 or s == 8, HZ if s < 4 else SAFE) for s in range(10)}, 1)
+    # A bench only one arm ran: not pooled (it is not a fixed bench the reference ran).
+    _arm(store, run, ArmConfig("fixed_bench_50", "scripted", "midpoint", 0.04, None, "retreat"), {0: (True, SAFE)})
+    return store
+
+
+def test_baselines_at_matched_hazard_pooled_over_fixed_benches(fixed_db):
+    from twoterm_cli.report.analyses import baselines_tables
+    from twoterm_cli.stats import mcnemar_exact
+
+    base, contact = baselines_tables(load_arms(fixed_db), 0.020)
+    assert base.key == "baselines_fixed_scripted" and base.title.endswith("(n = 20)")
+    by = {(v["predicate"], v["role"]): v for v in base.values}
+    ref = by[("conjunctive", "reference")]
+    assert ref["hazard"] == pytest.approx(2 / 20) and ref["success"] == pytest.approx(10 / 20)
+    st = by[("single_terminal", "matched")]
+    assert st["margin_m"] == 0.02 and st["hazard"] == pytest.approx(3 / 20)  # |0.15 - 0.1| < |0.30 - 0.1|
+    # Success pooled: reference seeds 0-4 per bench, single-terminal 20 mm seeds 0-1: b = 3 + 3, c = 0.
+    r = st["success_vs_conjunctive"]
+    assert (r.pairs, r.b, r.c) == (20, 6, 0) and r.p == pytest.approx(mcnemar_exact(6, 0))
+    # Hazard: the reference's hazard seeds are (72, 0) and (38, 1); single-terminal's (72, 0), (38, 0), (38, 1).
+    h = st["hazard_vs_conjunctive"]
+    assert (h.b, h.c, h.both) == (0, 1, 2)
+    row = next(r for r in base.rows if r[0] == "Single-terminal")
+    lo, hi = _newcombe10(2, 1, 0, 17)
+    assert row[base.columns.index("d [95% CI]", 8)] == f"{1 / 20:+.3f} [{lo:+.3f}, {hi:+.3f}]"
+    assert ("midpoint", "matched") in by and by[("midpoint", "matched")]["intervention"] == pytest.approx(9 / 20)
+    assert any("Single-terminal: 10 mm hazard 0.300, 20 mm hazard 0.150 (matched: 20 mm)" in n for n in base.notes)
+    assert any("fixed_bench_38, fixed_bench_72 (pooled)" in n for n in base.notes)
+    rec = next(r for r in csv.DictReader(io.StringIO(to_csv(base))) if r["predicate"] == "single_terminal")
+    assert int(rec["b_success_vs_conjunctive"]) == 6 and float(rec["d_hi_hazard_vs_conjunctive"]) == pytest.approx(hi)
+    # Contact monitor vs no filter: unfiltered successes seeds 0-5, contact seeds 0-2 and 8: lost 3 per bench, gained 1.
+    cv = {v["predicate"]: v for v in contact.values}["contact"]
+    assert (cv["lost"], cv["gained"]) == (6, 2) and cv["success_vs_none"].p == pytest.approx(mcnemar_exact(6, 2))
+    assert cv["hazard"] == pytest.approx(8 / 20) and cv["hazard_vs_none"].b + cv["hazard_vs_none"].c == 0
+    assert "6/2" in contact.rows[1]
+
+
+def test_second_allowance_rescoring_and_the_report_has_every_analysis(frontier_db):
+    from twoterm_cli.report import build_report
+
+    tables = {t.key: t for t in build_report(load_arms(frontier_db), 0.020)}
+    t50 = tables["frontier_frontier_bench_scripted_at_50mm"]
+    by = {v["predicate"]: v for v in t50.values}
+    # Every tightest clearance (15 and 40 mm) is inside 50 mm: every episode is a hazard there.
+    assert by["none"]["hazard"] == 1.0 and by["conjunctive"]["hazard"] == 1.0
+    assert "hazard allowance: 50 mm" in t50.notes
+    assert "frontier_frontier_bench_scripted_at_50mm" not in {t.key for t in build_report(load_arms(frontier_db), 0.050)}
+
+
+@pytest.fixture
+def sweep_db(tmp_path):
+    """Frontier bench: unfiltered, conjunctive 20, two-site 20, composite 20 with floors none/5/20, two-site 10."""
+    store = open_store(tmp_path / "sweep.db")
+    run = store.start_run("synthetic", [])
+    cfg = lambda p, m=None, f=None: ArmConfig(WC, "scripted", p, m, f, "retreat" if p != "none" else None)
+    _arm(store, run, cfg("none"), {s: (s < 5, HZ if s < 6 else SAFE) for s in range(12)})
+    conj = {s: (s < 4, HZ if s < 3 else SAFE) for s in range(12)}
+    _arm(store, run, cfg("conjunctive", 0.02), conj, 1)
+    _arm(store, run, cfg("composite", 0.02), conj, 1)  # the no-floor endpoint: the conjunctive's episodes
+    _arm(store, run, cfg("composite", 0.02, 0.005), {s: (s < 4, HZ if s < 2 else SAFE) for s in range(12)}, 2)
+    two = {s: (s < 3, HZ if s == 0 else SAFE) for s in range(12)}
+    _arm(store, run, cfg("two_site", 0.02), two, 3)
+    _arm(store, run, cfg("composite", 0.02, 0.02), two, 3)  # the two-site endpoint
+    _arm(store, run, cfg("two_site", 0.01), {s: (s < 5, HZ if s in (0, 1, 2, 9) else SAFE) for s in range(12)}, 2)
+    return store
+
+
+def test_composite_sweep_runs_from_conjunctive_to_two_site(sweep_db):
+    from twoterm_cli.report.analyses import composite_sweep_tables
+
+    (t,) = composite_sweep_tables(load_arms(sweep_db), 0.020)
+    assert [(v["floor_m"], v["endpoint"]) for v in t.values] == [(None, "conjunctive"), (0.005, None), (0.02, "two-site")]
+    none, five, full = t.values
+    assert none["vs_conjunctive"].b + none["vs_conjunctive"].c == 0 and none["vs_conjunctive"].p == 1.0
+    assert full["vs_two_site"].b + full["vs_two_site"].c == 0
+    assert five["hazard"] == pytest.approx(2 / 12) and (five["vs_conjunctive"].b, five["vs_conjunctive"].c) == (1, 0)
+    assert t.rows[0][:3] == ["20", "none", "conjunctive"] and t.key == "composite_sweep_frontier_bench_scripted"
+
+
+def test_predicate_against_predicate_at_fixed_margin_and_matched_hazard(sweep_db):
+    from twoterm_cli.report.analyses import predicate_tables
+    from twoterm_cli.stats import mcnemar_exact
+
+    (t,) = predicate_tables(load_arms(sweep_db), 0.020)
+    pairs = {(r[0], r[1], r[2]): r for r in t.rows}
+    # Same margin: conjunctive 20 against two-site 20 (hazards seeds 0-2 vs 0: b = 2, c = 0).
+    row = pairs[("Conjunctive 20 mm", "Two-site 20 mm", "same margin")]
+    assert row[t.columns.index("p hazard (b/c)")] == f"{mcnemar_exact(2, 0):.3f} (2/0)"
+    lo, hi = _newcombe10(1, 0, 2, 9)
+    assert row[t.columns.index("d [95% CI]", t.columns.index("p hazard (b/c)"))] == f"{-2 / 12:+.3f} [{lo:+.3f}, {hi:+.3f}]"
+    # Matched hazard: conjunctive 20 (3/12) is closest to two-site 10 (4/12), not two-site 20 (1/12).
+    assert ("Conjunctive 20 mm", "Two-site 10 mm", "matched hazard") in pairs
+    assert ("Two-site 10 mm", "Composite 20/5 mm", "same margin") not in pairs
+    v = next(v for v in t.values if v["basis"] == "matched hazard" and {v["a"], v["b"]} == {2, 7})
+    assert (v["hazard"].b, v["hazard"].c) == (0, 1)  # conjunctive seeds 0-2, two-site 10: 0-2 and 9
+    keys = {(r["a_predicate"], r["b_predicate"], r["basis"]) for r in csv.DictReader(io.StringIO(to_csv(t)))}
+    assert ("conjunctive", "composite", "same margin") in keys

@@ -134,3 +134,25 @@ def test_estimate_times_a_sample(tmp_path, short_wc):
     est = estimate(plan, samples=1)
     assert est.sample_arm_episodes == 4 and est.per_arm_episode_s > 0
     assert est.seconds == pytest.approx(est.per_arm_episode_s * plan.episodes / 2)
+
+
+def test_paper_protocol_runs_the_composite_sweep_and_held_out_search():
+    plan = plan_study(load_protocol("paper"), Settings(workcells=("x",), workers=1), episodes=2)
+    comp = {(a.margin_m, a.floor_m) for a in plan.arms if a.workcell == "frontier_bench" and a.predicate == "composite"
+            and a.fallback == "retreat" and a.noise_kind == "none"}
+    # The sweep's endpoints: no floor (= conjunctive) and floor = margin (= two-site), at every span margin.
+    for m in (0.01, 0.02, 0.03):
+        assert (m, None) in comp and (m, m) in comp
+    assert (0.01, 0.02) not in comp  # a floor above the margin is no arm
+    search = {(a.predicate, a.margin_m) for a in plan.arms if a.workcell == "held_out_layout" and a.fallback == "sampled_search"}
+    assert {("conjunctive", 0.03), ("two_site", 0.01), ("composite", 0.03)} <= search
+
+
+def test_a_floor_list_takes_none_and_nothing_else(tmp_path, short_wc):
+    text = SMALL.format(wc=short_wc).replace('predicate = "conjunctive"\nmargins_mm = [10, 20]',
+                                             'predicate = "composite"\nmargins_mm = [10, 20]\nfloors_mm = ["none", 5]')
+    assert 'floors_mm = ["none", 5]' in text
+    plan = plan_study(load_protocol(_write(tmp_path, text)), Settings(workcells=("x",), workers=1))
+    assert {a.floor_m for a in plan.arms if a.predicate == "composite"} == {None, 0.005}
+    with pytest.raises(ProtocolError, match="floors_mm"):
+        load_protocol(_write(tmp_path, text.replace('"none"', '"nada"')))

@@ -127,7 +127,9 @@ def _check_types(p: _Problems, where: str, e: dict) -> None:
         # baselines: a table {predicate = [margins]}; a predicate without a margin (contact) takes [].
         "margins_mm": lambda v: _numbers(v) or (e.get("kind") == "baselines" and isinstance(v, dict) and bool(v)
                                                 and all(_numbers(m) or m == [] for m in v.values())),
-        "floors_mm": _numbers, "terminal_sigma_mm": _numbers, "payload_sigma_mm": _numbers,
+        # floors_mm: "none" is the composite without its floor (the conjunctive endpoint of a floor sweep).
+        "floors_mm": lambda v: isinstance(v, list) and bool(v) and all(_number(x) or x == "none" for x in v),
+        "terminal_sigma_mm": _numbers, "payload_sigma_mm": _numbers,
         "margin_mm": _number, "floor_mm": _number, "alpha": _number, "allowance_mm": _number,
         "barrier_iterations": lambda v: isinstance(v, int) and not isinstance(v, bool),
         "episodes": lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1,
@@ -235,7 +237,7 @@ def _plan_one(e: Experiment, s: Settings) -> Plan:
     if e.kind == "occupancy":
         return occupancy(s, [_mm(m) for m in q["margins_mm"]])
     if e.kind == "frontier":
-        floors = [_mm(f) for f in q.get("floors_mm", [])] or [None]
+        floors = [None if f == "none" else _mm(f) for f in q.get("floors_mm", [])] or [None]
         return frontier(s, q["predicate"], [_mm(m) for m in q["margins_mm"]], floors, q.get("fallback", "retreat"))
     if e.kind == "baselines":
         arms: list[ArmConfig] = []

@@ -524,6 +524,9 @@ def build_report(arms: list[ArmData], allowance_m: float, carried_allowance_m: f
         cond = _condition(g[0].config)
         if cond != "carried" and any(a.config.filtered for a in plain):
             tables.append(arms_table(plain, allowance_m, f"frontier_{_safe(wc)}_{_safe(pol)}", _frontier_title(cond, wc), wc))
+    from .analyses import analyses  # it builds on this module's tables
+
+    tables.extend(analyses(arms, allowance_m))
     carried = carried_table(arms, CARRIED_ALLOWANCE_M if carried_allowance_m is None else carried_allowance_m)
     if carried:
         tables.append(carried)
