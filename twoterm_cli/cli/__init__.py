@@ -7,6 +7,7 @@ from typing import Annotated
 import typer
 
 from .. import __version__
+from . import claims as _claims
 from . import db as _db
 from . import episode as _episode
 from . import experiments as _ex
@@ -32,6 +33,7 @@ for _name in ("reach", "occupancy", "frontier", "fallback", "noise"):
     app.command(_name)(getattr(_ex, _name))
 app.command("study")(_study.study)
 app.command("report")(_report.report)
+app.command("claims")(_claims.claims)
 app.command("power")(_power.power)
 app.add_typer(_workcells.app, name="workcells")
 app.add_typer(_db.app, name="db")
