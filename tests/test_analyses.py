@@ -177,12 +177,12 @@ def test_second_allowance_rescoring_and_the_report_has_every_analysis(frontier_d
     from twoterm_cli.report import build_report
 
     tables = {t.key: t for t in build_report(load_arms(frontier_db), 0.020)}
-    t50 = tables["frontier_frontier_bench_scripted_at_50mm"]
+    t50 = tables["rescored_50mm_frontier_bench_scripted"]
     by = {v["predicate"]: v for v in t50.values}
     # Every tightest clearance (15 and 40 mm) is inside 50 mm: every episode is a hazard there.
     assert by["none"]["hazard"] == 1.0 and by["conjunctive"]["hazard"] == 1.0
     assert "hazard allowance: 50 mm" in t50.notes
-    assert "frontier_frontier_bench_scripted_at_50mm" not in {t.key for t in build_report(load_arms(frontier_db), 0.050)}
+    assert "rescored_50mm_frontier_bench_scripted" not in {t.key for t in build_report(load_arms(frontier_db), 0.050)}
 
 
 @pytest.fixture

@@ -10,6 +10,7 @@ import typer
 
 from ..errors import InputError
 from ..report import build_report, load_arms
+from ..report.claims import claims_report
 from ..report.files import ArmSelection, prepare_dir, write_report
 from ..store import open_store
 from ..store.engine import StoreError, database_url, sqlite_path
@@ -48,6 +49,6 @@ def report(
         out.print(rich_table(t))
     if out_dir is not None:
         written = write_report(out_dir, tables, arms, a_m, error_bars, selection, source=f"twoterm report --db {db or 'twoterm.db'}"
-                               + (f" --run {run}" if run is not None else ""))
+                               + (f" --run {run}" if run is not None else ""), claims=claims_report(arms, "paper"))
         figures = [p.name for p in written if p.suffix == ".png"]
         say(f"wrote {len(tables)} tables and {len(figures)} figures to {out_dir}; open {out_dir / 'index.html'}")

@@ -11,6 +11,7 @@ import typer
 
 from .. import experiments as ex
 from ..report import build_report, load_arms
+from ..report.claims import claims_report
 from ..report.files import prepare_dir, write_report
 from ..store import open_store
 from .common import err, error_line, handles_errors, out, rich_table, say
@@ -62,9 +63,10 @@ def study(protocol: Annotated[str, typer.Argument(metavar="PROTOCOL", help="A pr
     arms = load_arms(store, arm_ids=[i for i, _ in result.arms])
     allowance = proto.experiments[0].allowance_mm / 1000.0 if proto.experiments else 0.020
     tables = build_report(arms, allowance)
-    for t in tables:
+    claims = claims_report(arms, "paper")  # the paper's findings checked, per policy group: the study's last word
+    for t in [*tables, *claims]:
         out.print(rich_table(t))
-    write_report(out_dir, tables, arms, allowance, source=f"twoterm study {protocol} (run {result.run_id})")
+    write_report(out_dir, tables, arms, allowance, source=f"twoterm study {protocol} (run {result.run_id})", claims=claims)
     if result.errors:
         error_line(f"{result.errors} episode(s) ended with a simulation error; the tables count them", "note:", "yellow")
     say(f"results: {store.display_url} (run {result.run_id}; {result.added} episodes added)")

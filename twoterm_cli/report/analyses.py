@@ -210,7 +210,7 @@ def second_allowance_tables(arms: list[ArmData], allowance_m: float = SECOND_ALL
     for (wc, pol), g in _group(arms).items():
         plain = [a for a in g if a.config.noise_kind == "none"]
         if _condition(g[0].config) == "frontier" and any(a.config.filtered for a in plain):
-            t = arms_table(plain, allowance_m, f"frontier_{_safe(wc)}_{_safe(pol)}_at_{mm(allowance_m)}mm",
+            t = arms_table(plain, allowance_m, f"rescored_{mm(allowance_m)}mm_{_safe(wc)}_{_safe(pol)}",
                            f"Predicate-margin frontier on {wc}, re-scored at {mm(allowance_m)} mm", wc)
             t.notes.append(f"the same episodes as the frontier table, hazard re-scored at {mm(allowance_m)} mm from the "
                            "stored clearances (nothing re-simulated)")

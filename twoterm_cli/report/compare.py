@@ -141,18 +141,29 @@ def pval(p: float | None) -> str:
     return f"{p:.3f}"
 
 
+def _decimals(v: float) -> int:
+    """Return one decimal from 0.1 up, and two significant digits below (0.054, 0.020).
+
+    Decided on ``v`` rounded to two significant digits, so that 0.0999 reads
+    0.1 as 0.1 does (never "0.100" beside "0.1") and 0.00999 reads 0.010.
+    """
+    if v == 0:
+        return 1
+    a = abs(v)
+    r = float(f"{a:.2g}")
+    if r >= 0.1:
+        return 1
+    return max(1, 1 - math.floor(math.log10(r)))
+
+
 def pct(x: float | None) -> str:
     """Return a percentage with enough decimals that a nonzero rate never reads 0.0% (one step in thousands: 0.020%)."""
     if x is None or x != x:
         return "--"
     v = 100 * x
-    if v == 0 or abs(v) >= 0.1:
-        return f"{v:.1f}%"
-    return f"{v:.{max(1, 1 - math.floor(math.log10(abs(v))))}f}%"
+    return f"{v:.{_decimals(v)}f}%"
 
 
 def pp(x: float) -> str:
     """Return a signed percentage-point difference, as precise as :func:`pct`."""
-    if x == 0 or abs(x) >= 0.1:
-        return f"{x:+.1f}"
-    return f"{x:+.{max(1, 1 - math.floor(math.log10(abs(x))))}f}"
+    return f"{x:+.{_decimals(x)}f}"

@@ -351,7 +351,7 @@ def occupancy_figure(arms: list[ArmData]):
         ys = [100 * totals.get((p, m), 0) / steps for m in margins]
         ax.plot([m * 1000 for m in margins], ys, marker=st.marker, color=st.color, ls=st.linestyle, gid=p,
                 label=kind_label(p))
-    n_eps = sum(a.n for a in arms)
+    n_eps = sum(a.n for a in arms if a.activations)  # the experiment's episodes, not every arm's passed in
     ax.set_xticks([m * 1000 for m in margins])
     ax.set_xticklabels([f"{mm(m)} mm" for m in margins])
     ax.set_xlabel("Margin")

@@ -130,11 +130,13 @@ def _figures_for(t: TableData, every: list[ArmData], arms: list[ArmData], allowa
 
 
 def write_report(out_dir: Path, tables: list[TableData], arms: list[ArmData], allowance_m: float,
-                 error_bars: bool = True, selection: ArmSelection | None = None, source: str = "twoterm report") -> list[Path]:
+                 error_bars: bool = True, selection: ArmSelection | None = None, source: str = "twoterm report",
+                 claims: list[TableData] = ()) -> list[Path]:
     """Write index.html, the tables and the figures into ``out_dir``; return the paths written.
 
     ``selection`` chooses the arms the figures show (the tables always show
-    every arm); ``source`` says on the page where the numbers come from.
+    every arm); ``source`` says on the page where the numbers come from;
+    ``claims`` (the claims tables, one per policy group) come first.
     """
     prepare_dir(out_dir)
     shown = (selection or ArmSelection()).apply(arms)
@@ -142,7 +144,7 @@ def write_report(out_dir: Path, tables: list[TableData], arms: list[ArmData], al
     written: list[Path] = []
     sections: list[Section] = []
     try:
-        for t in tables:
+        for t in [*claims, *tables]:
             files = []
             for suffix, render_fn in ((".md", to_markdown), (".csv", to_csv), (".tex", to_latex)):
                 path = out_dir / f"{t.key}{suffix}"

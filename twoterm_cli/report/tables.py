@@ -111,11 +111,27 @@ def _mm_num(x_m: float | None) -> float | None:
     return None if x_m is None else round(x_m * 1000, 6)
 
 
+#: Fallback parameters arms stored before they were resolved kept in ``extra`` (see :func:`_fb`).
+_LEGACY_FALLBACK_PARAMS = {"sampled_search": ("to_boundary",), "barrier_projection": ("alpha",)}
+
+
 def _arm_record(a: ArmData) -> dict:
+    """Return the arm's CSV columns: every setting two arms of a table can differ in, fallback parameters included.
+
+    Each fallback parameter is a column fallback_<name> (barrier projection's
+    alpha, sampled search's to_boundary, ...), so arms that differ only there
+    are told apart in the CSV by more than their arm id.
+    """
     c = a.config
-    return {"arm_id": a.id, "predicate": c.predicate, "margin_mm": _mm_num(c.margin_m), "floor_mm": _mm_num(c.floor_m),
-            "fallback": c.fallback, "noise_kind": c.noise_kind, "noise_sigma_mm": _mm_num(c.noise_sigma_m),
-            "refined": a.refined}
+    rec = {"arm_id": a.id, "predicate": c.predicate, "margin_mm": _mm_num(c.margin_m), "floor_mm": _mm_num(c.floor_m),
+           "fallback": c.fallback, "noise_kind": c.noise_kind, "noise_sigma_mm": _mm_num(c.noise_sigma_m),
+           "refined": a.refined, "horizon": c.horizon}
+    params = dict(c.fallback_params)
+    for k in _LEGACY_FALLBACK_PARAMS.get(c.fallback, ()):
+        if k not in params and k in c.extra:
+            params[k] = c.extra[k]
+    rec.update({f"fallback_{k}": v for k, v in sorted(params.items())})
+    return rec
 
 
 def _rates_record(a: ArmData, allowance_m: float) -> dict:
