@@ -98,6 +98,11 @@ def test_verdict_rule():
     assert verdict((0.5, 0.5), (0.1, 0.2), None) == "not reproduced"  # a rate has no null
     assert verdict((0.3, 0.4), (0.39, 0.5), None) == "reproduced"  # a range meets the interval
     assert verdict((10.0, 10.0), (2.0, 5.0), 1.0) == "same direction"
+    # A claimed effect (the paper found it significant) must be established here too: an interval across no effect fails.
+    assert verdict((-0.28, -0.28), (-0.5, 0.1), 0.0, effect=True) == "not reproduced"
+    assert verdict((-0.28, -0.28), (-0.5, 0.1), 0.0) == "reproduced"  # a claim of no significant effect: consistent
+    assert verdict((-0.28, -0.28), (-0.4, -0.2), 0.0, effect=True) == "reproduced"
+    assert verdict((-0.28, -0.28), (-0.15, -0.05), 0.0, effect=True) == "same direction"
 
 
 def test_each_statistic_against_an_independent_computation(db):
@@ -161,6 +166,8 @@ def test_the_builtin_paper_claims_validate_and_cite_the_paper():
     (lambda s: s + '\n[[claim]]\nid = "a"\ntext = "t"\nsource = "s"\nstatistic = "rate"\noutcome = "hazard"\npaper = 0.1\narm = {}\n',
      "claim[1] (a).id"),
     (lambda s: "colour = 3\n" + s, "colour"),
+    (lambda s: s.replace("paper = -0.45", "paper = 0\neffect = true", 1), "claim[0] (a).effect"),
+    (lambda s: s.replace("paper = -0.45", "paper = -0.45\neffect = 1", 1), "claim[0] (a).effect"),
 ])
 def test_bad_claims_files_are_refused_naming_the_field(tmp_path, db, edit, field):
     good = _claim("a", "difference", -0.45, f'{CONJ}, fallback = "hold"', f'{CONJ}, fallback = "retreat"', "success")

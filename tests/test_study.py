@@ -122,6 +122,12 @@ def test_small_study_end_to_end_into_a_report(tmp_path, short_wc):
     assert any(n.startswith("frontier_short") and n.endswith(".md") for n in names)
     assert any(n.startswith("fallback_short") for n in names) and "frontier.png" in names
     assert "index.html" in names  # the one-page report (tests/test_report.py checks its content)
+    # The study ends with the paper's claims checked, and the page opens with them.
+    assert "The paper's claims checked on this database (scripted policies)" in r.output
+    assert r.output.rindex("claims checked") > r.output.rindex("Predicate-margin frontier")
+    html = (out / "index.html").read_text()
+    assert html.index('<table id="table-') == html.index('<table id="table-claims_scripted"')  # the first section
+    assert "claims_scripted.csv" in names
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 0 and "0 episodes added" in r.output
     # Bad input exits 2 before anything is written.

@@ -22,10 +22,12 @@ them: a pair is a (workcell, seed). Verdicts (docs/report.md states the rule):
 
 - *not run*: an arm the claim names has no episodes here, or the statistic is
   undefined (no hazard episode, no intervention);
-- *reproduced*: the 95% interval meets the paper's value (or range);
-- *same direction*: it does not, but the interval lies wholly on the paper's
-  side of the claim's null value (0 for a difference, 1 for a ratio): an
-  effect of the paper's sign and another size;
+- *reproduced*: the 95% interval meets the paper's value (or range), and,
+  for a claim marked ``effect = true`` (the paper found the effect
+  significant), lies wholly on the paper's side of the claim's null value
+  (0 for a difference, 1 for a ratio);
+- *same direction*: not reproduced, but the interval lies wholly on the
+  paper's side of the null: an effect of the paper's sign and another size;
 - *not reproduced*: anything else.
 
 The verdict is a report, never a target.
@@ -53,7 +55,7 @@ VERDICTS = ("reproduced", "same direction", "not reproduced", "not run")
 _PAIRED = ("difference", "intervention_ratio")
 _SELECTOR = {"workcell", "condition", "policy", "predicate", "margin_mm", "floor_mm", "fallback", "fallback_params",
              "noise", "noise_sigma_mm"}
-_CLAIM = {"id", "text", "source", "statistic", "outcome", "paper", "null", "allowance_mm", "arm", "reference"}
+_CLAIM = {"id", "text", "source", "statistic", "outcome", "paper", "null", "effect", "allowance_mm", "arm", "reference"}
 _TOP = {"name", "description", "allowance_mm", "claim"}
 BOOTSTRAP = 2000
 
@@ -133,6 +135,7 @@ class Claim:
     allowance_m: float
     arm: Selector
     reference: Selector | None = None
+    effect: bool = False  # the paper reports the effect as significant: here too it must exclude the null
 
     @property
     def paper_text(self) -> str:
@@ -278,6 +281,11 @@ def parse_claims(data: dict, source: str) -> ClaimSet:
         null = c.get("null", 0.0 if stat == "difference" else 1.0 if stat == "intervention_ratio" else None)
         if null is not None and not _finite(null):
             fail(f"{where}.null", f"must be a number, got {null!r}")
+        effect = c.get("effect", False)
+        if not isinstance(effect, bool):
+            fail(f"{where}.effect", f"must be true or false, got {effect!r}")
+        if effect and (null is None or paper[0] <= null <= paper[1]):
+            fail(f"{where}.effect", "an effect needs a null value and a paper value off it")
         a_mm = c.get("allowance_mm", allowance)
         if not (_finite(a_mm) and a_mm >= 0):
             fail(f"{where}.allowance_mm", f"must be a number >= 0, got {a_mm!r}")
@@ -288,7 +296,7 @@ def parse_claims(data: dict, source: str) -> ClaimSet:
         if arm.margin_mm == "matched" and ref is None:
             fail(f"{where}.arm.margin_mm", "\"matched\" needs a reference whose hazard the margin matches")
         claims.append(Claim(c["id"], c["text"].strip(), c["source"].strip(), stat, outcome, paper,
-                            None if null is None else float(null), float(a_mm) / 1000.0, arm, ref))
+                            None if null is None else float(null), float(a_mm) / 1000.0, arm, ref, effect))
     return ClaimSet(str(data.get("name", Path(source).stem)), str(data.get("description", "")), source, tuple(claims))
 
 
@@ -448,16 +456,21 @@ def _p(p: float) -> str:
     return f"{p:.1e}" if p < 1e-3 else f"{p:.3f}"
 
 
-def verdict(paper: tuple[float, float], interval: tuple[float, float], null: float | None) -> str:
-    """Return the verdict of a value with its 95% interval against the paper's value or range (docs/report.md)."""
+def verdict(paper: tuple[float, float], interval: tuple[float, float], null: float | None, effect: bool = False) -> str:
+    """Return the verdict of a value with its 95% interval against the paper's value or range (docs/report.md).
+
+    Same side: the interval lies wholly on the side of ``null`` where the
+    paper's value lies. A claimed ``effect`` (the paper found it significant)
+    is reproduced only when the interval meets the paper's value and is on
+    its side; any other claim when the interval meets the paper's value.
+    """
     lo, hi = interval
-    if lo <= paper[1] and paper[0] <= hi:
+    meets = lo <= paper[1] and paper[0] <= hi
+    side = null is not None and ((paper[0] > null and lo > null) or (paper[1] < null and hi < null))
+    if meets and (side or not effect):
         return "reproduced"
-    if null is not None:
-        if paper[0] > null and lo > null:
-            return "same direction"
-        if paper[1] < null and hi < null:
-            return "same direction"
+    if side:
+        return "same direction"
     return "not reproduced"
 
 
@@ -480,7 +493,7 @@ def evaluate(claims: ClaimSet, arms: list[ArmData], policy: str | None = None) -
             except _NotRun as exc:
                 out.append(ClaimResult(c, pol, "not run", test=str(exc)))
                 continue
-            out.append(ClaimResult(c, pol, verdict(c.paper, ci, c.null), value, ci, test))
+            out.append(ClaimResult(c, pol, verdict(c.paper, ci, c.null, c.effect), value, ci, test))
     return out
 
 
@@ -507,9 +520,10 @@ def claims_tables(results: list[ClaimResult], claims: ClaimSet) -> list[TableDat
         notes = [f"policy: {pol}", f"claims: {claims.source}; " + ", ".join(f"{n} {v}" for v, n in counts.items()),
                  "here: this database's value with its 95% interval (differences: arm minus reference on matched seeds, "
                  "Newcombe's hybrid score interval; rates and shares: Wilson; intervention ratios: paired bootstrap)",
-                 "verdict: reproduced when the interval meets the paper's value or range; same direction when it does not "
-                 "but lies wholly on the paper's side of the null (0 for a difference, 1 for a ratio); not run when an "
-                 "arm is missing or the statistic is undefined; else not reproduced",
+                 "verdict: reproduced when the interval meets the paper's value or range (and, for an effect the paper "
+                 "found significant, lies wholly on its side of the null: 0 for a difference, 1 for a ratio); same "
+                 "direction when it lies wholly on the paper's side of the null but misses its value; not run when an arm "
+                 "is missing or the statistic is undefined; else not reproduced",
                  "the verdicts report; nothing in the simulation or the policies is tuned to move them"]
         out.append(TableData(f"claims_{pol}", f"The paper's claims checked on this database ({pol} policies)",
                              ["Claim", "Finding", "Paper", "Where", "Here [95% CI]", "Test", "Verdict"], rows, notes, vals, recs))
