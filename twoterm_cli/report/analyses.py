@@ -271,7 +271,8 @@ def composite_sweep_tables(arms: list[ArmData], allowance_m: float) -> list[Tabl
 
 def _op_text(a: ArmData) -> str:
     c = a.config
-    return f"{label(c.predicate)} {mm(c.margin_m)}" + (f"/{mm(c.floor_m)}" if c.floor_m is not None else "") + " mm"
+    text = f"{label(c.predicate)} {mm(c.margin_m)}" + (f"/{mm(c.floor_m)}" if c.floor_m is not None else "") + " mm"
+    return text + (", no floor" if c.predicate == "composite" and c.floor_m is None else "")
 
 
 def predicate_pairs(points: list[ArmData], allowance_m: float) -> list[tuple[str, ArmData, ArmData]]:

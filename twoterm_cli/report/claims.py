@@ -42,11 +42,12 @@ from pathlib import Path
 from typing import Any
 
 from .._resources import protocols_dir
-from ..errors import InputError, suggest
+from ..errors import InputError, TwotermError, suggest
 from ..filter.registry import FALLBACKS, PREDICATES, fallback as fallback_entry
 from ..stats import paired, wilson
 from .analyses import matched_hazard, pooled
 from .data import ArmData
+from ..workcells.spec import read_text
 from .tables import TableData, _condition, mm, one_reference
 
 STATISTICS = ("rate", "difference", "intervention_ratio", "contact_free_share", "no_direction_share")
@@ -145,6 +146,8 @@ class Claim:
 
 @dataclass(frozen=True)
 class ClaimSet:
+    """A validated claims file: its name, description, where it came from, and its claims in order."""
+
     name: str
     description: str
     source: str
@@ -317,11 +320,9 @@ def load_claims(name_or_path: str) -> ClaimSet:
             raise ClaimsError(f"{s}: neither a built-in claims name ({', '.join(builtin_claims())}) nor a file"
                               + suggest(s, builtin_claims()))
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ClaimsError(f"{source}: cannot read it: {exc}") from None
-    try:
-        data = tomllib.loads(text)
+        data = tomllib.loads(read_text(path))
+    except TwotermError as exc:  # unreadable, or not text
+        raise ClaimsError(f"{source}: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ClaimsError(f"{source}: not valid TOML: {exc}") from None
     return parse_claims(data, source)

@@ -522,11 +522,14 @@ def command_tables(command: str, arms: list[ArmData], allowance_m: float) -> lis
             for (wc, pol), g in _group(arms).items()]
 
 
-def build_report(arms: list[ArmData], allowance_m: float, carried_allowance_m: float | None = None) -> list[TableData]:
+def build_report(arms: list[ArmData], allowance_m: float, carried_allowance_m: float | None = None,
+                 analyses=None) -> list[TableData]:
     """Return every table the stored arms support, mirroring the paper's.
 
     The carried-objects table is scored at ``carried_allowance_m`` (default:
-    the paper's 10 mm), every other table at ``allowance_m``.
+    the paper's 10 mm), every other table at ``allowance_m``. ``analyses``
+    (``(arms, allowance_m) -> tables``, see .analyses) adds its tables after
+    the frontier tables; ``twoterm_cli.report.build_report`` passes it.
     """
     tables: list[TableData] = []
     every, arms = arms, one_reference(arms)
@@ -540,9 +543,8 @@ def build_report(arms: list[ArmData], allowance_m: float, carried_allowance_m: f
         cond = _condition(g[0].config)
         if cond != "carried" and any(a.config.filtered for a in plain):
             tables.append(arms_table(plain, allowance_m, f"frontier_{_safe(wc)}_{_safe(pol)}", _frontier_title(cond, wc), wc))
-    from .analyses import analyses  # it builds on this module's tables
-
-    tables.extend(analyses(arms, allowance_m))
+    if analyses is not None:
+        tables.extend(analyses(arms, allowance_m))
     carried = carried_table(arms, CARRIED_ALLOWANCE_M if carried_allowance_m is None else carried_allowance_m)
     if carried:
         tables.append(carried)
