@@ -69,6 +69,10 @@ def test_arms_differing_only_in_a_fallback_parameter_differ_in_the_csv(params_db
     # Beside their arm ids, the two barrier rows differ in exactly the column of the parameter that differs.
     differ = {k for k in barrier[0] if barrier[0][k] != barrier[1][k]}
     assert "fallback_alpha" in differ and "horizon" in rows[0]
+    # The same fallback columns in every row, unfiltered included, beside the arm's other settings.
+    cols = list(rows[0])
+    assert cols.index("horizon") < cols.index("fallback_alpha") < cols.index("success_k")
+    assert rows[0]["fallback"] == "" and rows[0]["fallback_alpha"] == ""
 
 
 def test_index_html_names_only_files_in_its_folder(params_db, tmp_path):

@@ -12,6 +12,7 @@ silently.
 
 from __future__ import annotations
 
+import functools
 from collections import defaultdict
 from dataclasses import dataclass, field
 
@@ -130,8 +131,21 @@ def _arm_record(a: ArmData) -> dict:
     for k in _LEGACY_FALLBACK_PARAMS.get(c.fallback, ()):
         if k not in params and k in c.extra:
             params[k] = c.extra[k]
-    rec.update({f"fallback_{k}": v for k, v in sorted(params.items())})
+    # Every registered fallback's parameters, empty where they do not apply: one column set in every CSV.
+    rec.update({f"fallback_{k}": params.get(k) for k in _fallback_param_names()})
+    rec.update({f"fallback_{k}": v for k, v in sorted(params.items()) if k not in _fallback_param_names()})
     return rec
+
+
+@functools.lru_cache(maxsize=1)
+def _fallback_param_names() -> tuple[str, ...]:
+    """Return the parameter names of every registered fallback, in registry order."""
+    from ..filter.registry import fallback as entry
+
+    names: dict[str, None] = {}
+    for f in FALLBACKS:
+        names.update(dict.fromkeys(k for k in entry(f).make().params() if k != "name"))
+    return tuple(names)
 
 
 def _rates_record(a: ArmData, allowance_m: float) -> dict:
