@@ -189,3 +189,12 @@ def test_claims_command_prints_every_verdict(tmp_path, db):
     assert "reproduced" in r.output and "not run" in r.output and "-0.450 [" in r.output
     r = CliRunner().invoke(app, ["claims", "paper", "--db", str(db[0])], env={"COLUMNS": "300"})
     assert r.exit_code == 0 and "hold_success_conjunctive" in r.output
+
+
+def test_claims_command_refuses_an_empty_database_and_an_absent_policy_group(tmp_path, db):
+    empty = tmp_path / "empty.db"
+    open_store(empty)
+    r = CliRunner().invoke(app, ["claims", "paper", "--db", str(empty)])
+    assert r.exit_code == 2 and "no finished episodes" in r.output
+    r = CliRunner().invoke(app, ["claims", "paper", "--db", str(db[0]), "--policy", "bc"])
+    assert r.exit_code == 2 and "has scripted" in r.output

@@ -7,7 +7,8 @@ from typing import Annotated, Optional
 import typer
 
 from ..report import load_arms
-from ..report.claims import claims_tables, evaluate, load_claims
+from ..errors import InputError
+from ..report.claims import claims_tables, evaluate, load_claims, policies
 from ..store import open_store
 from ..store.engine import StoreError, database_url, sqlite_path
 from .common import DbOption, app_db, handles_errors, out, rich_table
@@ -30,5 +31,10 @@ def claims(
     if path is not None and not path.exists():
         raise StoreError(f"no database at {path}; run a study first (twoterm study paper)")
     arms = load_arms(open_store(db, readonly=True))
+    groups = policies(arms)
+    if not groups:
+        raise StoreError("no finished episodes in the database; run a study first (twoterm study paper)")
+    if policy is not None and policy not in groups:
+        raise InputError(f"--policy {policy}: the database has no episodes of that policy group; it has {', '.join(groups)}")
     for t in claims_tables(evaluate(cs, arms, policy), cs):
         out.print(rich_table(t))
