@@ -233,3 +233,22 @@ def test_predicate_against_predicate_at_fixed_margin_and_matched_hazard(sweep_db
     assert (v["hazard"].b, v["hazard"].c) == (0, 1)  # conjunctive seeds 0-2, two-site 10: 0-2 and 9
     keys = {(r["a_predicate"], r["b_predicate"], r["basis"]) for r in csv.DictReader(io.StringIO(to_csv(t)))}
     assert ("conjunctive", "composite", "same margin") in keys
+
+
+def test_composite_sweep_figure_draws_one_curve_per_span_margin(sweep_db, tmp_path):
+    from twoterm_cli.report import build_report
+    from twoterm_cli.report.figure import composite_sweep_figure
+    from twoterm_cli.report.files import write_report
+    from twoterm_cli.report.styles import predicate_style
+
+    arms = load_arms(sweep_db)
+    fig = composite_sweep_figure("sweep", [a for a in arms if a.config.predicate in ("none", "composite")], 0.020)
+    lines = {l.get_gid(): l for l in fig.axes[0].get_lines() if l.get_gid()}
+    curve = lines["composite:20"]
+    # From no floor (the conjunctive's episodes: hazard 3/12) through 20/5 (2/12) to floor = margin (two-site: 1/12).
+    assert list(curve.get_xdata()) == pytest.approx([3 / 12, 2 / 12, 1 / 12])
+    none_pt = next(l for g, l in lines.items() if g.startswith("point:") and l.get_xdata()[0] == pytest.approx(3 / 12))
+    assert none_pt.get_marker() == predicate_style("conjunctive").marker
+    out = tmp_path / "rep"
+    written = write_report(out, build_report(arms, 0.020), arms, 0.020)
+    assert out / "composite_sweep_figure_frontier_bench_scripted.png" in written

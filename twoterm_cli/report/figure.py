@@ -458,3 +458,55 @@ def arms_dot_figure(title: str, arms: list[ArmData], allowance_m: float):
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return fig
+
+
+# --- composite sweep ------------------------------------------------------------------------------------------------
+
+def composite_sweep_figure(title: str, arms: list[ArmData], allowance_m: float):
+    """Return the composite family as curves: per span margin, its points from no floor to floor = margin.
+
+    ``arms``: the unfiltered arm and the composite arms (retreat, exact
+    geometry) on matched seeds. The no-floor endpoint is drawn with the
+    conjunctive predicate's marker and the floor = margin endpoint with the
+    two-site keep-out's, each curve in the composite's colour with its own
+    line style; the unfiltered arm is the black star.
+    """
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7.2, 4.2))
+    comp = predicate_style("composite")
+    styles = ("-", "--", ":", "-.")
+    by_margin: dict[float, list[ArmData]] = defaultdict(list)
+    for a in arms:
+        if a.config.predicate == "composite" and a.n:
+            by_margin[a.config.margin_m].append(a)
+    xs, ys = [], []
+    for i, (m, g) in enumerate(sorted(by_margin.items())):
+        g.sort(key=lambda a: -1.0 if a.config.floor_m is None else a.config.floor_m)
+        pts = [(a.hazard_rate(allowance_m), a.success_rate()) for a in g]
+        xs += [p[0] for p in pts]
+        ys += [p[1] for p in pts]
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], color=comp.color, ls=styles[i % len(styles)], lw=1.2,
+                label=f"Composite, span margin {mm(m)} mm (n = {g[0].n})", gid=f"composite:{mm(m)}")
+        for a, (x, y) in zip(g, pts):
+            f = a.config.floor_m
+            end = "conjunctive" if f is None else "two_site" if abs(f - m) < 1e-12 else None
+            st = predicate_style(end) if end else comp
+            ax.plot([x], [y], marker=st.marker, color=st.color, ls="none", markersize=6, gid=f"point:{a.id}")
+            ax.annotate("none" if f is None else mm(f), (x, y), textcoords="offset points", xytext=(4, 3), fontsize=7)
+    base = next((a for a in arms if not a.config.filtered and a.n), None)
+    if base is not None:
+        x, y = base.hazard_rate(allowance_m), base.success_rate()
+        xs.append(x)
+        ys.append(y)
+        ax.plot([x], [y], marker=UNFILTERED.marker, color=UNFILTERED.color, ls="none", markersize=12, label="No filter")
+    xlim, ylim = _span(min(xs, default=0), max(xs, default=1)), _span(min(ys, default=0), max(ys, default=1))
+    ax.set_xlim(*xlim)
+    ax.set_ylim(*ylim)
+    _note_zoom(ax, xlim, ylim, [])
+    ax.set_xlabel(f"Hazard rate (allowance {mm(allowance_m)} mm)")
+    ax.set_ylabel("Task success rate")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    _legend(ax)
+    fig.tight_layout()
+    return fig

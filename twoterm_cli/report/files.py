@@ -8,8 +8,8 @@ from pathlib import Path
 from ..errors import InputError, TwotermError
 from ..filter.registry import FALLBACKS, PREDICATES
 from .data import ArmData
-from .figure import (arms_dot_figure, clearance_figure, fallback_figure, frontier_arms, frontier_figure, noise_figure,
-                     occupancy_figure, off_frontier_arms, save, write_frontier)
+from .figure import (arms_dot_figure, clearance_figure, composite_sweep_figure, fallback_figure, frontier_arms,
+                     frontier_figure, noise_figure, occupancy_figure, off_frontier_arms, save, write_frontier)
 from .html import Figure, Section, render
 from .render import to_csv, to_latex, to_markdown
 from .tables import TableData, _condition, _group, _safe, one_reference
@@ -123,6 +123,14 @@ def _figures_for(t: TableData, every: list[ArmData], arms: list[ArmData], allowa
                 add(fallback_figure(f"Fallback strategies on {wc} ({pol})", [a for a in g if a.config.noise_kind == "none"],
                                     allowance_m), f"fallback_figure_{suffix}",
                     "Success and hazard per fallback, grouped by predicate operating point, 95% Wilson intervals")
+            elif t.key == f"composite_sweep_{suffix}":
+                sweep = [a for a in g if a.config.noise_kind == "none" and
+                         (not a.config.filtered or (a.config.predicate == "composite" and a.config.fallback == "retreat"))]
+                seeds = set.intersection(*(set(a.episodes) for a in sweep)) if sweep else set()
+                add(composite_sweep_figure(f"Composite sweep on {wc} ({pol})", [a.restrict(seeds) for a in sweep], allowance_m),
+                    f"composite_sweep_figure_{suffix}",
+                    "The composite family as curves, one per span margin, from no floor (the conjunctive endpoint, "
+                    "its marker) to floor = margin (the two-site endpoint, its marker); points labelled by floor")
             elif t.key == f"noise_{suffix}":
                 add(noise_figure(f"Sensing error on {wc} ({pol})", g, allowance_m), f"noise_figure_{suffix}",
                     "Hazard against the standing bias's sigma, exact geometry at 0, 95% Wilson intervals")
