@@ -479,7 +479,7 @@ def composite_sweep_figure(title: str, arms: list[ArmData], allowance_m: float):
     for a in arms:
         if a.config.predicate == "composite" and a.n:
             by_margin[a.config.margin_m].append(a)
-    xs, ys = [], []
+    xs, ys, labelled = [], [], []
     for i, (m, g) in enumerate(sorted(by_margin.items())):
         g.sort(key=lambda a: -1.0 if a.config.floor_m is None else a.config.floor_m)
         pts = [(a.hazard_rate(allowance_m), a.success_rate()) for a in g]
@@ -492,7 +492,11 @@ def composite_sweep_figure(title: str, arms: list[ArmData], allowance_m: float):
             end = "conjunctive" if f is None else "two_site" if abs(f - m) < 1e-12 else None
             st = predicate_style(end) if end else comp
             ax.plot([x], [y], marker=st.marker, color=st.color, ls="none", markersize=6, gid=f"point:{a.id}")
-            ax.annotate("none" if f is None else mm(f), (x, y), textcoords="offset points", xytext=(4, 3), fontsize=7)
+            # Labels of coincident points stack upwards, one line each, so they never overprint.
+            rank = clusters(labelled + [(x, y)])[-1]
+            labelled.append((x, y))
+            ax.annotate(f"{mm(m)}/{'none' if f is None else mm(f)}", (x, y), textcoords="offset points",
+                        xytext=(4, 3 + 8 * rank), fontsize=7)
     base = next((a for a in arms if not a.config.filtered and a.n), None)
     if base is not None:
         x, y = base.hazard_rate(allowance_m), base.success_rate()
