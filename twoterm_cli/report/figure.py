@@ -211,16 +211,21 @@ def frontier_figure(groups: dict[str, list[ArmData]], allowance_m: float, error_
         his = [p["x_ci"][1] for p in allpts] or [1.0]
         xlim = _span(min(los), max(his))
         ylim = _span(min([p["y_ci"][0] for p in allpts] or [0.0]), max([p["y_ci"][1] for p in allpts] or [1.0]))
-        ax.set_xlim(*xlim)
-        ax.set_ylim(*ylim)
-        _note_zoom(ax, xlim, ylim, [])
-        ax.set_xlabel(f"Residual hazard rate (allowance {mm(allowance_m)} mm)")
-        ax.set_ylabel("Task success rate")
-        ax.set_title(title, fontsize=10)
-        ax.grid(alpha=0.3)
-        _legend(ax)
+        _rate_axes(ax, xlim, ylim, f"Residual hazard rate (allowance {mm(allowance_m)} mm)", title, 10)
     fig.tight_layout()
     return fig
+
+
+def _rate_axes(ax, xlim, ylim, xlabel: str, title: str, fontsize: int) -> None:
+    """Finish a success-against-hazard panel: its limits (with the zoom note), labels, title, grid and legend."""
+    ax.set_xlim(*xlim)
+    ax.set_ylim(*ylim)
+    _note_zoom(ax, xlim, ylim, [])
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("Task success rate")
+    ax.set_title(title, fontsize=fontsize)
+    ax.grid(alpha=0.3)
+    _legend(ax)
 
 
 def _save(fig, stem: Path, pdf: bool = True) -> list[Path]:
@@ -504,13 +509,6 @@ def composite_sweep_figure(title: str, arms: list[ArmData], allowance_m: float):
         ys.append(y)
         ax.plot([x], [y], marker=UNFILTERED.marker, color=UNFILTERED.color, ls="none", markersize=12, label="No filter")
     xlim, ylim = _span(min(xs, default=0), max(xs, default=1)), _span(min(ys, default=0), max(ys, default=1))
-    ax.set_xlim(*xlim)
-    ax.set_ylim(*ylim)
-    _note_zoom(ax, xlim, ylim, [])
-    ax.set_xlabel(f"Hazard rate (allowance {mm(allowance_m)} mm)")
-    ax.set_ylabel("Task success rate")
-    ax.set_title(title, fontsize=9)
-    ax.grid(alpha=0.3)
-    _legend(ax)
+    _rate_axes(ax, xlim, ylim, f"Hazard rate (allowance {mm(allowance_m)} mm)", title, 9)
     fig.tight_layout()
     return fig
