@@ -22,8 +22,9 @@ def claims(
 ) -> None:
     """Check each claim against the stored episodes: the paper's value, this database's with its 95% interval and test, a verdict.
 
-    Verdicts: reproduced (the interval meets the paper's value), same direction (it does not, but lies wholly on
-    the paper's side of no effect), not reproduced, not run (an arm is missing). docs/report.md states the rule.
+    Verdicts: reproduced (the interval meets the paper's value and, for an effect the paper found significant,
+    excludes no effect), same direction (the interval lies wholly on the paper's side of no effect but misses its
+    value), not reproduced, not run (an arm is missing). docs/report.md states the rule.
     """
     cs = load_claims(which)  # a bad file is refused before the database is opened
     db = app_db(db)
