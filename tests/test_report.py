@@ -109,7 +109,7 @@ def test_frontier_table_numbers_in_all_formats(synthetic_db):
     assert "\\toprule" in tex and "Conjunctive & 20 & -- & retreat & 0.400 & 0.100 & 10.0\\% &" in tex
     # The display formats keep p with its discordant counts and the MDD.
     conj = next(r for r in t.rows if r[0] == "Conjunctive")
-    assert conj[9] == f"{mcnemar_exact(3, 0):.3f} (3/0)"
+    assert conj[10] == f"{mcnemar_exact(3, 0):.3f} (3/0)"
     assert t.title.endswith("(n = 10)")
     assert any("too few for any test to detect a difference of 0.1" in n for n in t.notes)
 
@@ -431,7 +431,8 @@ def test_html_report_is_one_self_contained_page(tmp_path):
     keys = [t.key for t in build_report(load_arms(store), 0.020, None)]
     assert {"reach", "occupancy", "frontier_frontier_bench_scripted", "fallback_frontier_bench_scripted",
             "noise_frontier_bench_scripted"} <= set(keys)
-    assert page.tables == [f"table-{k}" for k in keys]  # every table, in order
+    # The paper's claims checked come first (one table per policy group), then every table, in order.
+    assert page.tables == ["table-claims_scripted"] + [f"table-{k}" for k in keys]
     # Every image is embedded, and is a PNG; nothing refers to a network.
     assert page.imgs and all(s.startswith("data:image/png;base64,") for s in page.imgs)
     assert all(base64.b64decode(s.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n" for s in page.imgs)
@@ -487,7 +488,7 @@ def test_report_run_keeps_the_baseline_an_earlier_run_stored(tmp_path):
     assert sorted(a.id for a in arms) == sorted([base, two])
     (t,) = [t for t in build_report(arms, 0.020) if t.key.startswith("frontier_")]
     row = next(r for r in t.rows if r[0] == "Two-site")
-    assert row[9] == f"{mcnemar_exact(5, 0):.3f} (5/0)"  # hazard 6/10 unfiltered vs 1/10
+    assert row[10] == f"{mcnemar_exact(5, 0):.3f} (5/0)"  # hazard 6/10 unfiltered vs 1/10
     r = CliRunner().invoke(app, ["report", "--db", str(db), "--run", str(second)], env={"COLUMNS": "250"})
     assert r.exit_code == 0 and "No filter" in r.output and "(5/0)" in r.output
 

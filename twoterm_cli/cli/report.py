@@ -27,6 +27,7 @@ def report(
     """Print the paper's tables from the database; --out DIR also writes DIR/index.html, Markdown, CSV, LaTeX and figures."""
     # Imported here, not at the top: the CLI imports this module for --help (docs/architecture.md).
     from ..report import build_report, load_arms
+    from ..report.claims import claims_report
     from ..report.files import ArmSelection, prepare_dir, write_report
     from ..store import open_store
     from ..store.engine import StoreError, database_url, sqlite_path
@@ -50,6 +51,6 @@ def report(
         out.print(rich_table(t))
     if out_dir is not None:
         written = write_report(out_dir, tables, arms, a_m, error_bars, selection, source=f"twoterm report --db {db or 'twoterm.db'}"
-                               + (f" --run {run}" if run is not None else ""))
+                               + (f" --run {run}" if run is not None else ""), claims=claims_report(arms, "paper"))
         figures = [p.name for p in written if p.suffix == ".png"]
         say(f"wrote {len(tables)} tables and {len(figures)} figures to {out_dir}; open {out_dir / 'index.html'}")

@@ -12,12 +12,13 @@ silently.
 
 from __future__ import annotations
 
+import functools
 from collections import defaultdict
 from dataclasses import dataclass, field
 
 from ..arms import ArmConfig
 from ..filter.registry import FALLBACKS, label, occupancy_predicates
-from .compare import MDD_NOTE, cells, compare, outcome, pct, power_note, pp, pval, record
+from .compare import MDD_NOTE, cells, columns, compare, outcome, pct, power_note, pp, pval, record
 from ..policies.registry import label as policy_label
 from ..workcells.spec import WorkcellError, WorkcellSpec, load
 from .data import ArmData, noise_operating_points, pooled_activations
@@ -111,11 +112,40 @@ def _mm_num(x_m: float | None) -> float | None:
     return None if x_m is None else round(x_m * 1000, 6)
 
 
+#: Fallback parameters arms stored before they were resolved kept in ``extra`` (see :func:`_fb`).
+_LEGACY_FALLBACK_PARAMS = {"sampled_search": ("to_boundary",), "barrier_projection": ("alpha",)}
+
+
 def _arm_record(a: ArmData) -> dict:
+    """Return the arm's CSV columns: every setting two arms of a table can differ in, fallback parameters included.
+
+    Each fallback parameter is a column fallback_<name> (barrier projection's
+    alpha, sampled search's to_boundary, ...), so arms that differ only there
+    are told apart in the CSV by more than their arm id.
+    """
     c = a.config
-    return {"arm_id": a.id, "predicate": c.predicate, "margin_mm": _mm_num(c.margin_m), "floor_mm": _mm_num(c.floor_m),
-            "fallback": c.fallback, "noise_kind": c.noise_kind, "noise_sigma_mm": _mm_num(c.noise_sigma_m),
-            "refined": a.refined}
+    rec = {"arm_id": a.id, "predicate": c.predicate, "margin_mm": _mm_num(c.margin_m), "floor_mm": _mm_num(c.floor_m),
+           "fallback": c.fallback, "noise_kind": c.noise_kind, "noise_sigma_mm": _mm_num(c.noise_sigma_m),
+           "refined": a.refined, "horizon": c.horizon}
+    params = dict(c.fallback_params)
+    for k in _LEGACY_FALLBACK_PARAMS.get(c.fallback, ()):
+        if k not in params and k in c.extra:
+            params[k] = c.extra[k]
+    # Every registered fallback's parameters, empty where they do not apply: one column set in every CSV.
+    rec.update({f"fallback_{k}": params.get(k) for k in _fallback_param_names()})
+    rec.update({f"fallback_{k}": v for k, v in sorted(params.items()) if k not in _fallback_param_names()})
+    return rec
+
+
+@functools.lru_cache(maxsize=1)
+def _fallback_param_names() -> tuple[str, ...]:
+    """Return the parameter names of every registered fallback, in registry order."""
+    from ..filter.registry import fallback as entry
+
+    names: dict[str, None] = {}
+    for f in FALLBACKS:
+        names.update(dict.fromkeys(k for k in entry(f).make().params() if k != "name"))
+    return tuple(names)
 
 
 def _rates_record(a: ArmData, allowance_m: float) -> dict:
@@ -204,8 +234,8 @@ def arms_table(arms: list[ArmData], allowance_m: float, key: str, title: str, wo
     members = arms
     arms = _restrict(arms, seeds)
     base = _base(arms)
-    cols = ["Predicate", "Margin mm", "Floor mm", "Fallback", "Success", "Hazard", "Interv.", "p success (b/c)",
-            "MDD success", "p hazard (b/c)", "MDD hazard"]
+    cols = ["Predicate", "Margin mm", "Floor mm", "Fallback", "Success", "Hazard", "Interv.",
+            *columns("success", "MDD success", "d success"), *columns("hazard", "MDD hazard", "d hazard")]
     rows, vals, recs = [], [], []
     for a in sorted(arms, key=_sort_key):
         c = a.config
@@ -295,13 +325,13 @@ def fallback_tables(arms: list[ArmData], allowance_m: float) -> list[TableData]:
         members = [a for v in points.values() for a in v] + ([base] if base else [])
         seeds = _matched(members)
         rmembers = {a.id: a for a in _restrict(members, seeds)}
-        cols = ["Predicate", "Fallback", "Success", "Hazard", "Interv.", "Held", "No direction", "p success vs retreat (b/c)",
-                "MDD", "p hazard vs retreat (b/c)", "MDD", "p hazard vs none (b/c)", "MDD"]
+        cols = ["Predicate", "Fallback", "Success", "Hazard", "Interv.", "Held", "No direction",
+                *columns("success vs retreat"), *columns("hazard vs retreat"), *columns("hazard vs none")]
         ctx = _context(wc, pol, allowance_m, len(seeds))
         rows, vals, recs = [], [], []
         if base:
             b = rmembers[base.id]
-            rows.append(["No filter", "", rate(b.success_rate()), rate(b.hazard_rate(allowance_m)), "--", "--", "--", *["--"] * 6])
+            rows.append(["No filter", "", rate(b.success_rate()), rate(b.hazard_rate(allowance_m)), "--", "--", "--", *["--"] * 9])
             vals.append({"arm_id": b.id, "fallback": None, "success": b.success_rate(), "hazard": b.hazard_rate(allowance_m)})
             recs.append({**ctx, **_arm_record(b), **_rates_record(b, allowance_m), "held": None, "no_direction": None,
                          **record("success_vs_retreat", None), **record("hazard_vs_retreat", None), **record("hazard_vs_none", None)})
@@ -350,12 +380,12 @@ def noise_tables(arms: list[ArmData], allowance_m: float) -> list[TableData]:
         members = [a for v in ops.values() for a in v] + ([base] if base else [])
         seeds = _matched(members)
         r = {a.id: a for a in _restrict(members, seeds)}
-        cols = ["Filter", "Success", "Hazard", "Interv.", "p hazard vs exact (b/c)", "MDD", "p hazard vs none (b/c)", "MDD"]
+        cols = ["Filter", "Success", "Hazard", "Interv.", *columns("hazard vs exact"), *columns("hazard vs none")]
         ctx = _context(wc, pol, allowance_m, len(seeds))
         rows, vals, recs = [], [], []
         if base:
             b = r[base.id]
-            rows.append(["No filter", rate(b.success_rate()), rate(b.hazard_rate(allowance_m)), "--", *["--"] * 4])
+            rows.append(["No filter", rate(b.success_rate()), rate(b.hazard_rate(allowance_m)), "--", *["--"] * 6])
             vals.append({"arm_id": b.id, "success": b.success_rate(), "hazard": b.hazard_rate(allowance_m)})
             recs.append({**ctx, **_arm_record(b), **_rates_record(b, allowance_m), **record("hazard_vs_exact", None),
                          **record("hazard_vs_none", None)})
@@ -422,8 +452,8 @@ def carried_table(arms: list[ArmData], allowance_m: float = CARRIED_ALLOWANCE_M)
     groups = {k: v for k, v in groups.items() if any(a.config.filtered for a in v)}
     if not groups:
         return None
-    cols = ["Object", "Workcell", "n", "Filter", "Success", "Hazard", "Interv.", "p success (b/c)", "MDD success",
-            "p hazard (b/c)", "MDD hazard"]
+    cols = ["Object", "Workcell", "n", "Filter", "Success", "Hazard", "Interv.",
+            *columns("success", "MDD success", "d success"), *columns("hazard", "MDD hazard", "d hazard")]
     rows, vals, recs, notes_n, members_all, seeds_all = [], [], [], [], [], set()
     smallest = None
     for (wc, pol), group in sorted(groups.items()):
@@ -506,11 +536,14 @@ def command_tables(command: str, arms: list[ArmData], allowance_m: float) -> lis
             for (wc, pol), g in _group(arms).items()]
 
 
-def build_report(arms: list[ArmData], allowance_m: float, carried_allowance_m: float | None = None) -> list[TableData]:
+def build_report(arms: list[ArmData], allowance_m: float, carried_allowance_m: float | None = None,
+                 analyses=None) -> list[TableData]:
     """Return every table the stored arms support, mirroring the paper's.
 
     The carried-objects table is scored at ``carried_allowance_m`` (default:
-    the paper's 10 mm), every other table at ``allowance_m``.
+    the paper's 10 mm), every other table at ``allowance_m``. ``analyses``
+    (``(arms, allowance_m) -> tables``, see .analyses) adds its tables after
+    the frontier tables; ``twoterm_cli.report.build_report`` passes it.
     """
     tables: list[TableData] = []
     every, arms = arms, one_reference(arms)
@@ -524,6 +557,8 @@ def build_report(arms: list[ArmData], allowance_m: float, carried_allowance_m: f
         cond = _condition(g[0].config)
         if cond != "carried" and any(a.config.filtered for a in plain):
             tables.append(arms_table(plain, allowance_m, f"frontier_{_safe(wc)}_{_safe(pol)}", _frontier_title(cond, wc), wc))
+    if analyses is not None:
+        tables.extend(analyses(arms, allowance_m))
     carried = carried_table(arms, CARRIED_ALLOWANCE_M if carried_allowance_m is None else carried_allowance_m)
     if carried:
         tables.append(carried)
