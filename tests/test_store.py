@@ -151,7 +151,7 @@ def test_two_processes_record_into_one_file(tmp_path):
     assert _check_whole(db) == 16
 
 
-@pytest.mark.parametrize("revision", ["0001", "0002", "0003"])
+@pytest.mark.parametrize("revision", ["0001", "0002", "0003", "0004"])
 def test_fixture_of_earlier_revision_upgrades_then_works(tmp_path, revision):
     db = tmp_path / "old.db"
     shutil.copy(HERE / "fixtures" / f"twoterm_rev{revision}.db", db)

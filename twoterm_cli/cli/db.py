@@ -48,3 +48,34 @@ def info(db: DbOption = None) -> None:
     if d.steps_inherited and steps:
         say(f"steps: {steps} stored, of which {d.steps_inherited} ({100 * d.steps_inherited / steps:.0f}%) were "
             "inherited from a shared trunk or branch rather than simulated again")
+    _print_provenance(d.provenance)
+
+
+def _print_provenance(groups) -> None:
+    # One block per build (what can change a number); the runs' executor and workers beside their ids.
+    if not groups:
+        return
+    if len(groups) > 1:
+        say(f"provenance: the runs come from {len(groups)} different builds or machines; "
+            "results from different ones may differ in the last digits or in a few outcomes (docs/guarantees.md)")
+    for prov, runs in groups:
+        say(f"runs {_ranges(runs)}: {prov.summary()}")
+        if prov.recorded:
+            say(f"  commit {prov.git_commit}; CPU flags: {prov.cpu_flags}; numpy SIMD: {prov.numpy_simd}; "
+                f"LIBERO: {prov.libero}; executor {prov.executor}, {prov.workers if prov.workers is not None else 'unknown'} workers")
+
+
+def _ranges(ids: list[int]) -> str:
+    """Return sorted ids as '1-3, 5'."""
+    out, start, prev = [], None, None
+    for i in sorted(ids):
+        if start is None:
+            start = prev = i
+        elif i == prev + 1:
+            prev = i
+        else:
+            out.append(f"{start}" if start == prev else f"{start}-{prev}")
+            start = prev = i
+    if start is not None:
+        out.append(f"{start}" if start == prev else f"{start}-{prev}")
+    return ", ".join(out)

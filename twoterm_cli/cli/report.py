@@ -11,9 +11,10 @@ import typer
 from ..errors import InputError
 from ..report import build_report, load_arms
 from ..report.files import ArmSelection, prepare_dir, write_report
+from ..report.provenance import report_provenance
 from ..store import open_store
 from ..store.engine import StoreError, database_url, sqlite_path
-from .common import DbOption, app_db, handles_errors, out, rich_table, say
+from .common import DbOption, app_db, err, handles_errors, out, rich_table, say
 
 
 @handles_errors
@@ -46,8 +47,11 @@ def report(
         prepare_dir(out_dir)  # before printing anything: a wrong --out is the user's to fix first
     for t in tables:
         out.print(rich_table(t))
+    prov = report_provenance(store, [a.id for a in arms])
+    if prov.warning():
+        say(f"note: {prov.warning()}", console=err)
     if out_dir is not None:
         written = write_report(out_dir, tables, arms, a_m, error_bars, selection, source=f"twoterm report --db {db or 'twoterm.db'}"
-                               + (f" --run {run}" if run is not None else ""))
+                               + (f" --run {run}" if run is not None else ""), provenance=prov)
         figures = [p.name for p in written if p.suffix == ".png"]
         say(f"wrote {len(tables)} tables and {len(figures)} figures to {out_dir}; open {out_dir / 'index.html'}")

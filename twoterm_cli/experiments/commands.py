@@ -15,6 +15,7 @@ from ..build import fallback_params
 from ..filter import registry
 from ..policies.registry import policy_digest
 from ..store import Store
+from ..store.provenance import Provenance
 from ..workcells.spec import WorkcellSpec
 from .common import ExperimentError, Progress, RunResult, Settings, run_arms
 
@@ -37,9 +38,10 @@ def _composite_notes(arms: list[ArmConfig]) -> tuple[str, ...]:
     return ()
 
 
-def run_plan(store: Store, plan: Plan, argv: list[str] = (), progress: Progress | None = None) -> RunResult:
-    """Run a plan, skipping (arm, seed) pairs already stored ok; return the run."""
-    return run_arms(store, plan.command, list(argv), plan.arms, plan.settings, progress)
+def run_plan(store: Store, plan: Plan, argv: list[str] = (), progress: Progress | None = None,
+             provenance: Provenance | None = None) -> RunResult:
+    """Run a plan, skipping (arm, seed) pairs already stored ok; return the run (its row records ``provenance``)."""
+    return run_arms(store, plan.command, list(argv), plan.arms, plan.settings, progress, provenance=provenance)
 
 def predicate_name(name: str) -> str:
     """Return the stored predicate name for a CLI or stored name; raise UnknownName with a suggestion."""

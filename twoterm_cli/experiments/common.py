@@ -10,6 +10,8 @@ from ..arms import ArmConfig
 from ..errors import InputError, TwotermError
 from ..executor import LocalExecutor, SeedTask, WorkerDied, default_workers, group_by_trunk
 from ..store import Store, StoreError
+from ..store.provenance import Provenance
+from ..store.provenance import collect as collect_provenance
 from ..workcells.spec import WorkcellSpec, load
 
 #: Stepping paths: ``lean`` computes robosuite's OSC_POSE control law directly on
@@ -195,15 +197,19 @@ def make_executor(settings: Settings):
 
 
 def run_arms(store: Store, command: str, argv: list[str], arms: list[ArmConfig], settings: Settings,
-             progress: Progress | None = None, seeds: dict[str, range] | None = None) -> RunResult:
+             progress: Progress | None = None, seeds: dict[str, range] | None = None,
+             provenance: Provenance | None = None) -> RunResult:
     """Run every (arm, seed) not yet stored ok and record each as it finishes; return the run.
 
     Each arm runs ``seeds[its config hash]`` if given, else the settings'
     seeds. Resuming is implicit: seeds already stored with status ok are
     skipped, so the same command run again completes exactly the missing episodes.
+    The run row records ``provenance`` (default: this machine's, with the
+    settings' executor and workers); a resumed run is a run of its own, so the
+    episodes it adds carry where and with what they were computed.
     """
     store.check_workcell_names(arms)
-    run_id = store.start_run(command, argv)
+    run_id = store.start_run(command, argv, provenance or collect_provenance(settings.executor, settings.workers))
     ids = [(store.arm_id(a), a) for a in arms]
     arm_of = {a.config_hash: i for i, a in ids}
     done = {a.config_hash: store.done_seeds(i) for i, a in ids}

@@ -11,6 +11,7 @@ from .data import ArmData
 from .figure import (arms_dot_figure, clearance_figure, fallback_figure, frontier_arms, frontier_figure, noise_figure,
                      occupancy_figure, off_frontier_arms, save, write_frontier)
 from .html import Figure, Section, render
+from .provenance import ReportProvenance
 from .render import to_csv, to_latex, to_markdown
 from .tables import TableData, _condition, _group, _safe, one_reference
 
@@ -130,11 +131,14 @@ def _figures_for(t: TableData, every: list[ArmData], arms: list[ArmData], allowa
 
 
 def write_report(out_dir: Path, tables: list[TableData], arms: list[ArmData], allowance_m: float,
-                 error_bars: bool = True, selection: ArmSelection | None = None, source: str = "twoterm report") -> list[Path]:
+                 error_bars: bool = True, selection: ArmSelection | None = None, source: str = "twoterm report",
+                 provenance: ReportProvenance | None = None) -> list[Path]:
     """Write index.html, the tables and the figures into ``out_dir``; return the paths written.
 
     ``selection`` chooses the arms the figures show (the tables always show
-    every arm); ``source`` says on the page where the numbers come from.
+    every arm); ``source`` says on the page where the numbers come from;
+    ``provenance`` (what computed the episodes) goes into provenance.json
+    and the page's last section.
     """
     prepare_dir(out_dir)
     shown = (selection or ArmSelection()).apply(arms)
@@ -154,8 +158,12 @@ def write_report(out_dir: Path, tables: list[TableData], arms: list[ArmData], al
         panels = frontier_panels(reference)
         if panels:
             written += write_frontier({k: frontier_arms(v) for k, v in panels.items()}, allowance_m, out_dir, error_bars)
+        if provenance is not None:
+            path = out_dir / "provenance.json"
+            path.write_text(provenance.to_json())
+            written.append(path)
         index = out_dir / "index.html"
-        index.write_text(render(sections, "twoterm report", source))
+        index.write_text(render(sections, "twoterm report", source, provenance.to_html() if provenance is not None else ""))
         written.append(index)
     except OSError as exc:
         where = exc.filename or out_dir

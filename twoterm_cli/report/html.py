@@ -66,8 +66,8 @@ def _notes_html(t: TableData) -> str:
     return f'<ul class="notes">{items}</ul>'
 
 
-def render(sections: list[Section], title: str, source: str) -> str:
-    """Return the page's HTML for ``sections`` (every figure read from its PNG and embedded)."""
+def render(sections: list[Section], title: str, source: str, provenance_html: str = "") -> str:
+    """Return the page's HTML for ``sections`` (every figure read from its PNG and embedded), ``provenance_html`` last."""
     e = html.escape
     stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     toc = "".join(f'<li><a href="#{e(s.table.key)}">{e(s.table.title)}</a></li>' for s in sections)
@@ -92,5 +92,7 @@ def render(sections: list[Section], title: str, source: str) -> str:
         if s.files:
             parts.append('<p class="files">files: ' + ", ".join(e(x) for x in s.files) + "</p>")
         parts.append("</section>")
+    if provenance_html:
+        parts.append(provenance_html)
     parts.append("</body></html>")
     return "\n".join(parts) + "\n"

@@ -29,6 +29,8 @@ from sqlalchemy.pool import NullPool
 from .._resources import migrations_dir
 from ..errors import StoreError
 from .interrupts import interrupts_held
+from .provenance import by_build
+from .provenance import stored as stored_provenance
 
 DEFAULT_DB = "twoterm.db"
 #: Tables that make a database twoterm's (with or without an Alembic stamp).
@@ -421,6 +423,8 @@ class Description:
     state: str  # current | needs `twoterm db upgrade` | unknown | empty | no schema revision | not a twoterm database
     rows: dict[str, int | None]  # per table; None where the table is absent
     steps_inherited: int | None  # leading steps taken from shared trunks instead of simulated (None before 0004)
+    #: What produced the runs, grouped by what can change a number: (provenance, run ids); empty without runs.
+    provenance: tuple = ()
 
 
 def describe(db: str | os.PathLike | None = None) -> Description:
@@ -447,6 +451,10 @@ def describe(db: str | os.PathLike | None = None) -> Description:
                 cols = {c["name"] for c in inspect(conn).get_columns("episodes")}
                 if "inherited_steps" in cols:
                     inherited = int(conn.exec_driver_sql("SELECT COALESCE(SUM(inherited_steps), 0) FROM episodes").scalar())
-        return Description(display_url(url), found.revision, head, state, rows, inherited)
+        groups = ()
+        if rows.get("runs"):
+            with wrap_db_errors(), engine.connect() as conn:
+                groups = tuple(by_build(stored_provenance(conn)))
+        return Description(display_url(url), found.revision, head, state, rows, inherited, groups)
     finally:
         engine.dispose()

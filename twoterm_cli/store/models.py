@@ -37,6 +37,22 @@ class Run(Base):
     package_version: Mapped[str] = mapped_column(String(32))
     host: Mapped[str] = mapped_column(String(255))
     pid: Mapped[int | None] = mapped_column(Integer)  # the process that ran it (stale-run detection)
+    # What produced it (store/provenance.py, schema 0005); NULL for runs stored before: read as "unknown".
+    git_commit: Mapped[str | None] = mapped_column(String(64))  # HEAD of twoterm's checkout, "-dirty" if changed
+    python_version: Mapped[str | None] = mapped_column(String(64))
+    numpy_version: Mapped[str | None] = mapped_column(String(64))
+    mujoco_version: Mapped[str | None] = mapped_column(String(64))
+    robosuite_version: Mapped[str | None] = mapped_column(String(64))
+    torch_version: Mapped[str | None] = mapped_column(String(64))
+    libero_versions: Mapped[str | None] = mapped_column(Text)
+    cpu_model: Mapped[str | None] = mapped_column(String(255))
+    cpu_flags: Mapped[str | None] = mapped_column(Text)  # SIMD flags of /proc/cpuinfo, sorted
+    numpy_simd: Mapped[str | None] = mapped_column(Text)  # CPU features numpy's dispatch found
+    blas: Mapped[str | None] = mapped_column(Text)  # library version kernel threading, as threadpoolctl sees it
+    os: Mapped[str | None] = mapped_column(String(255))
+    numerics_env: Mapped[str | None] = mapped_column(Text)  # OPENBLAS_CORETYPE=... and the like, when set
+    executor: Mapped[str | None] = mapped_column(String(16))
+    workers: Mapped[int | None] = mapped_column(Integer)
 
 
 class Arm(Base):

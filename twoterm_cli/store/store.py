@@ -15,12 +15,15 @@ from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from .. import __version__
 from ..arms import ArmConfig
 from ..errors import StoreError
 from .engine import database_url, display_url, open_engine, wrap_db_errors, write_transaction
 from .interrupts import interrupts_held
 from .models import Arm, Episode, PredicateActivation, Run, Step, StepClearance
+from .provenance import Provenance
+from .provenance import collect as collect_provenance
+from .provenance import stored as stored_provenance
+from .provenance import to_columns as provenance_columns
 from ..records import EpisodeRecord
 
 
@@ -63,16 +66,25 @@ class Store:
                 s.close()
 
     # -- runs -----------------------------------------------------------------
-    def start_run(self, command: str, argv: list[str]) -> int:
-        """Return the id of a new run row with status 'running'."""
+    def start_run(self, command: str, argv: list[str], provenance: Provenance | None = None) -> int:
+        """Return the id of a new run row with status 'running', recording what produced it.
+
+        ``provenance`` defaults to this process's (:func:`~twoterm_cli.store.provenance.collect`, local executor).
+        """
+        prov = provenance if provenance is not None else collect_provenance()
         with self.session() as s:
             run = Run(
                 command=command, argv=json.dumps(list(argv)), started_at=_now(), finished_at=None,
-                status="running", package_version=__version__, host=socket.gethostname(), pid=os.getpid(),
+                status="running", host=socket.gethostname(), pid=os.getpid(), **provenance_columns(prov),
             )
             s.add(run)
             s.flush()
             return run.id
+
+    def run_provenance(self) -> dict[int, Provenance]:
+        """Return every run's provenance by run id ("unknown" fields for runs stored before schema 0005)."""
+        with wrap_db_errors(self.display_url), self.engine.connect() as conn:
+            return stored_provenance(conn)
 
     def finish_run(self, run_id: int, status: str = "finished") -> None:
         """Mark a run finished (or interrupted, failed) now."""
