@@ -7,6 +7,7 @@ from typing import Annotated
 import typer
 
 from .. import __version__
+from . import compare as _compare
 from . import db as _db
 from . import episode as _episode
 from . import experiments as _ex
@@ -39,6 +40,7 @@ app.add_typer(_policy.app, name="policy")
 app.command("sql")(_sql.sql)
 app.command("render")(_render.render)
 app.command("episode")(_episode.episode)
+app.command("compare")(_compare.compare)
 
 
 def _version(value: bool) -> None:
