@@ -427,10 +427,11 @@ def to_markdown(ag: Agreement) -> str:
 def _records(ag: Agreement) -> list[dict]:
     out = []
     for r in ag.arms:
-        d = asdict(r)
-        d["columns_differ"] = " ".join(r.columns_differ)
-        d["max_tightest_diff_mm"] = None if r.max_tightest_diff_m is None else r.max_tightest_diff_m * 1000
-        del d["max_tightest_diff_m"]
+        d = {}
+        for k, v in asdict(r).items():
+            if k == "max_tightest_diff_m":
+                k, v = "max_tightest_diff_mm", None if v is None else v * 1000
+            d[k] = " ".join(v) if k == "columns_differ" else v
         out.append(d)
     return out
 
