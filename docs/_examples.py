@@ -19,7 +19,8 @@ earlier ones stored; ``$ echo $?`` prints the previous command's exit code.
 Fast and slow examples of a file use different databases, so running only
 the fast ones gives the same output. Unmarked blocks are illustrations and
 are left alone. Output is normalised: trailing spaces dropped, the scratch
-directory's path replaced by ``.``, the installed package's by ``<twoterm_cli>``.
+directory's path replaced by ``.``, the installed package's by ``<twoterm_cli>``,
+the provenance of this machine and checkout (``db info``, ``compare``) by placeholders.
 """
 
 from __future__ import annotations
@@ -109,6 +110,12 @@ def _normalise(text: str, workdir: Path) -> list[str]:
     package = str(Path(twoterm_cli.__file__).resolve().parent)
     text = text.replace(package, "<twoterm_cli>")
     text = text.replace(str(workdir) + "/", "").replace(str(workdir), ".")
+    # Provenance (db info, compare) names this machine and checkout: keep its shape, not its values.
+    text = re.sub(r"(runs [0-9, -]+: twoterm \S+) \(.*$", r"\1 (<commit>), <Python, numpy, mujoco, robosuite, torch; CPU; BLAS; OS>",
+                  text, flags=re.M)
+    text = re.sub(r"^(\s*)commit \S+; CPU flags: .*?; numpy SIMD: .*?; LIBERO: .*?; (executor .*)$",
+                  r"\1commit <sha>; CPU flags: <...>; numpy SIMD: <...>; LIBERO: <...>; \2", text, flags=re.M)
+    text = re.sub(r"(; executor \S+), \d+ workers$", r"\1, <cores> workers", text, flags=re.M)  # the default -j is the cores
     lines = [ln.rstrip() for ln in text.splitlines()]
     while lines and not lines[-1]:
         lines.pop()

@@ -139,7 +139,7 @@ def test_a_tiny_step_perturbation_is_numerically_different_with_the_same_outcome
     doc = json.loads(out[: out.rindex("}") + 1])
     assert code == 1 and doc["verdicts"]["numerically different, same outcomes"] == 1 and doc["only"][0]["db"] == "B"
     code, out = _cli("compare", dbs / "a.db", b, "--arm", "conjunctive")
-    assert code == 0 and "1 matched arms: 1 identical" in out  # the perturbed episode is the unfiltered arm's
+    assert code == 0 and "1 matched arm: 1 identical" in out  # the perturbed episode is the unfiltered arm's
 
 
 def test_a_lower_step_cap_under_the_same_identity_makes_outcomes_differ(dbs):

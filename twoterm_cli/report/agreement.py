@@ -402,7 +402,7 @@ def summary(ag: Agreement) -> str:
     """Return one line: how many matched arms got each verdict, and how many arms are in one database only."""
     parts = [f"{n} {v}" for v, n in ag.counts().items() if n]
     lone = f"; {len(ag.only)} arms in one database only" if ag.only else ""
-    return f"{len(ag.arms)} matched arms: " + ", ".join(parts) + lone
+    return f"{len(ag.arms)} matched arm{'s' if len(ag.arms) != 1 else ''}: " + ", ".join(parts) + lone
 
 
 def to_markdown(ag: Agreement) -> str:
