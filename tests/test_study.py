@@ -1,5 +1,6 @@
 """Study protocols: validation of the whole file, the paper's protocol, a small study end to end into a report."""
 
+import json
 import sqlite3
 import textwrap
 import tomllib
@@ -122,6 +123,8 @@ def test_small_study_end_to_end_into_a_report(tmp_path, short_wc):
     assert any(n.startswith("frontier_short") and n.endswith(".md") for n in names)
     assert any(n.startswith("fallback_short") for n in names) and "frontier.png" in names
     assert "index.html" in names  # the one-page report (tests/test_report.py checks its content)
+    prov = json.loads((out / "provenance.json").read_text())  # what computed the episodes (tests/test_compare.py)
+    assert prov["same_build"] and prov["runs"][0]["id"] == 1 and prov["runs"][0]["episodes"] == 8
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 0 and "0 episodes added" in r.output
     # Bad input exits 2 before anything is written.

@@ -12,6 +12,7 @@ import typer
 from .. import experiments as ex
 from ..report import build_report, load_arms
 from ..report.files import prepare_dir, write_report
+from ..report.provenance import report_provenance
 from ..store import open_store
 from .common import err, error_line, handles_errors, out, rich_table, say
 from .experiments import ExperimentOptions, _opt, _sigterm_as_interrupt, experiment_options
@@ -64,7 +65,8 @@ def study(protocol: Annotated[str, typer.Argument(metavar="PROTOCOL", help="A pr
     tables = build_report(arms, allowance)
     for t in tables:
         out.print(rich_table(t))
-    write_report(out_dir, tables, arms, allowance, source=f"twoterm study {protocol} (run {result.run_id})")
+    write_report(out_dir, tables, arms, allowance, source=f"twoterm study {protocol} (run {result.run_id})",
+                 provenance=report_provenance(store, [a.id for a in arms]))
     if result.errors:
         error_line(f"{result.errors} episode(s) ended with a simulation error; the tables count them", "note:", "yellow")
     say(f"results: {store.display_url} (run {result.run_id}; {result.added} episodes added)")
