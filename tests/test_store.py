@@ -171,6 +171,10 @@ def test_fixture_of_earlier_revision_upgrades_then_works(tmp_path, revision):
     _, rows = query(str(db), "SELECT inherited_steps, forecast_err_median_m FROM episodes WHERE id = 1")
     assert rows == [(0, None)]
     run, arm = store.start_run("x", []), store.arm_id(ARM)
+    # The fixture's run predates provenance (0005): unknown, not guessed; a new run records this machine's.
+    prov = store.run_provenance()
+    assert not prov[1].recorded and prov[1].cpu_model == "unknown" and prov[1].twoterm == "0.1.0"
+    assert prov[run].recorded and prov[run].numpy == np.__version__
     rec = synthetic_record(5)
     rec.activations = {("two_site", 0.02): 7}
     assert store.record(run, arm, rec)
