@@ -193,3 +193,34 @@ def test_bad_inputs_are_one_line_with_exit_2(dbs, tmp_path):
 def test_holm():
     assert holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
     assert holm([]) == [] and holm([0.5]) == [0.5] and holm([0.9, 0.9]) == [1.0, 1.0]
+
+
+def test_a_sqlite_file_and_a_postgres_database_compare_alike(tmp_path, pg_url):
+    # The same records stored through each backend: identical (booleans read 1/0 from SQLite, True/False from
+    # PostgreSQL; steps streamed through a server-side cursor). Then one success flipped on the server.
+    from sqlalchemy import text
+
+    from _synthetic import synthetic_record
+    from twoterm_cli.arms import ArmConfig
+
+    arms = [ArmConfig(workcell="frontier_bench", policy="scripted"),
+            ArmConfig(workcell="frontier_bench", policy="scripted", predicate="conjunctive", margin_m=0.02, fallback="retreat")]
+    for db in (str(tmp_path / "s.db"), pg_url):
+        store = open_store(db)
+        run = store.start_run("x", [])
+        for arm in arms:
+            i = store.arm_id(arm)
+            for seed in range(6):
+                rec = synthetic_record(seed, steps=30, modules=2, tightest=0.01 + 0.005 * seed, interventions=2 * arm.filtered)
+                rec.activations = {("two_site", 0.02): seed}
+                store.record(run, i, rec)
+        store.engine.dispose()
+    ag = compare_databases(tmp_path / "s.db", pg_url)
+    assert ag.identical and [r.identical for r in ag.arms] == [6, 6]
+    store = open_store(pg_url)
+    with store.engine.begin() as c:
+        c.execute(text("UPDATE episodes SET success = FALSE WHERE seed = 2 AND arm_id = 1"))
+    store.engine.dispose()
+    ag = compare_databases(tmp_path / "s.db", pg_url)
+    assert [(r.verdict, r.success_b, r.columns_differ) for r in ag.arms] == [
+        ("outcomes differ within chance", 1, ("episodes.success",)), ("identical", 0, ())]
