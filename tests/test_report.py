@@ -431,7 +431,7 @@ def test_html_report_is_one_self_contained_page(tmp_path):
     keys = [t.key for t in build_report(load_arms(store), 0.020, None)]
     assert {"reach", "occupancy", "frontier_frontier_bench_scripted", "fallback_frontier_bench_scripted",
             "noise_frontier_bench_scripted"} <= set(keys)
-    assert page.tables == [f"table-{k}" for k in keys]  # every table, in order
+    assert page.tables == [f"table-{k}" for k in keys] + ["table-provenance"]  # every table, in order; provenance last
     # Every image is embedded, and is a PNG; nothing refers to a network.
     assert page.imgs and all(s.startswith("data:image/png;base64,") for s in page.imgs)
     assert all(base64.b64decode(s.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n" for s in page.imgs)
