@@ -111,7 +111,7 @@ def _normalise(text: str, workdir: Path) -> list[str]:
     text = text.replace(package, "<twoterm_cli>")
     text = text.replace(str(workdir) + "/", "").replace(str(workdir), ".")
     # Provenance (db info, compare) names this machine and checkout: keep its shape, not its values.
-    text = re.sub(r"(runs [0-9, -]+: twoterm \S+) \(.*$", r"\1 (<commit>), <Python, numpy, mujoco, robosuite, torch; CPU; BLAS; OS>",
+    text = re.sub(r"(runs [0-9, -]+: twoterm \S+) \(.*$", r"\1 (<commit>), <Python, numpy, mujoco, robosuite, torch, numba; CPU; BLAS; OS>",
                   text, flags=re.M)
     text = re.sub(r"^(\s*)commit \S+; CPU flags: .*?; numpy SIMD: .*?; LIBERO: .*?; (executor .*)$",
                   r"\1commit <sha>; CPU flags: <...>; numpy SIMD: <...>; LIBERO: <...>; \2", text, flags=re.M)

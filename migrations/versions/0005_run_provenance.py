@@ -21,6 +21,7 @@ depends_on = None
 _COLUMNS = [
     ("git_commit", sa.String(64)), ("python_version", sa.String(64)), ("numpy_version", sa.String(64)),
     ("mujoco_version", sa.String(64)), ("robosuite_version", sa.String(64)), ("torch_version", sa.String(64)),
+    ("numba_version", sa.String(255)),
     ("libero_versions", sa.Text), ("cpu_model", sa.String(255)), ("cpu_flags", sa.Text), ("numpy_simd", sa.Text),
     ("blas", sa.Text), ("os", sa.String(255)), ("numerics_env", sa.Text), ("executor", sa.String(16)),
     ("workers", sa.Integer),

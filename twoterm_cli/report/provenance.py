@@ -19,7 +19,7 @@ from ..store.provenance import SCHEDULING, Provenance, by_build
 
 #: Rows of the index page's provenance table: (Provenance field, label).
 _FIELDS = (("twoterm", "twoterm"), ("git_commit", "git commit"), ("python", "Python"), ("numpy", "numpy"),
-           ("mujoco", "MuJoCo"), ("robosuite", "robosuite"), ("torch", "torch"), ("libero", "LIBERO packages"),
+           ("mujoco", "MuJoCo"), ("robosuite", "robosuite"), ("torch", "torch"), ("numba", "numba"), ("libero", "LIBERO packages"),
            ("cpu_model", "CPU"), ("cpu_flags", "CPU SIMD flags"), ("numpy_simd", "numpy SIMD (dispatch)"),
            ("blas", "BLAS"), ("numerics_env", "numerics environment"), ("os", "OS"))
 

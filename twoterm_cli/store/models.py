@@ -44,6 +44,7 @@ class Run(Base):
     mujoco_version: Mapped[str | None] = mapped_column(String(64))
     robosuite_version: Mapped[str | None] = mapped_column(String(64))
     torch_version: Mapped[str | None] = mapped_column(String(64))
+    numba_version: Mapped[str | None] = mapped_column(String(255))  # with llvmlite's and the CPU it compiles for
     libero_versions: Mapped[str | None] = mapped_column(Text)
     cpu_model: Mapped[str | None] = mapped_column(String(255))
     cpu_flags: Mapped[str | None] = mapped_column(Text)  # SIMD flags of /proc/cpuinfo, sorted

@@ -40,7 +40,8 @@ SIMD_FLAGS = frozenset({
 })
 #: Environment variables that change which BLAS kernel or how many threads run.
 NUMERICS_ENV = ("OPENBLAS_CORETYPE", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "MKL_CBWR",
-                "MKL_ENABLE_INSTRUCTIONS", "NPY_DISABLE_CPU_FEATURES")
+                "MKL_ENABLE_INSTRUCTIONS", "NPY_DISABLE_CPU_FEATURES", "NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES",
+                "NUMBA_DISABLE_JIT", "NUMBA_OPT")
 #: Fields that say where and with what a run computed; executor and workers
 #: say how it was scheduled, which changes no stored number (docs/guarantees.md).
 SCHEDULING = ("executor", "workers")
@@ -57,6 +58,7 @@ class Provenance:
     mujoco: str = UNKNOWN
     robosuite: str = UNKNOWN
     torch: str = UNKNOWN  # "not installed" when absent
+    numba: str = UNKNOWN  # "0.68.1 (llvmlite 0.50.0, host CPU znver4)": it compiles the geometry loops for this CPU
     libero: str = UNKNOWN  # "name version" of each LIBERO package installed, comma-separated; "not installed"
     cpu_model: str = UNKNOWN
     cpu_flags: str = UNKNOWN  # the SIMD flags of /proc/cpuinfo, sorted, space-separated
@@ -83,7 +85,7 @@ class Provenance:
             return f"twoterm {self.twoterm}; nothing else recorded (a run stored before schema 0005)"
         env = f"; env {self.numerics_env}" if self.numerics_env else ""
         return (f"twoterm {self.twoterm} ({commit}), Python {self.python}, numpy {self.numpy}, mujoco {self.mujoco}, "
-                f"robosuite {self.robosuite}, torch {self.torch}; CPU {self.cpu_model}; BLAS {self.blas}{env}; {self.os}")
+                f"robosuite {self.robosuite}, torch {self.torch}, numba {self.numba}; CPU {self.cpu_model}; BLAS {self.blas}{env}; {self.os}")
 
     @property
     def recorded(self) -> bool:
@@ -94,7 +96,7 @@ class Provenance:
 #: Run-row columns (schema 0005) by Provenance field; ``twoterm`` is the older ``package_version`` column.
 COLUMNS = {
     "git_commit": "git_commit", "python": "python_version", "numpy": "numpy_version", "mujoco": "mujoco_version",
-    "robosuite": "robosuite_version", "torch": "torch_version", "libero": "libero_versions", "cpu_model": "cpu_model",
+    "robosuite": "robosuite_version", "torch": "torch_version", "numba": "numba_version", "libero": "libero_versions", "cpu_model": "cpu_model",
     "cpu_flags": "cpu_flags", "numpy_simd": "numpy_simd", "blas": "blas", "os": "os", "numerics_env": "numerics_env",
     "executor": "executor", "workers": "workers",
 }
@@ -146,6 +148,7 @@ def _machine() -> Provenance:
     return Provenance(
         twoterm=__version__, git_commit=git_commit(), python=platform.python_version(),
         numpy=_version("numpy"), mujoco=_version("mujoco"), robosuite=_version("robosuite"), torch=_version("torch"),
+        numba=_guard(numba),
         libero=", ".join(f"{p} {v}" for p in LIBERO_PACKAGES if (v := _version(p)) != NOT_INSTALLED) or NOT_INSTALLED,
         cpu_model=_guard(cpu_model), cpu_flags=_guard(cpu_flags), numpy_simd=_guard(numpy_simd), blas=_guard(blas),
         os=_guard(platform.platform), numerics_env=" ".join(f"{k}={os.environ[k]}" for k in NUMERICS_ENV if os.environ.get(k)),
@@ -189,6 +192,20 @@ def git_commit(root: Path | None = None) -> str:
         return UNKNOWN
     out = r.stdout.strip()
     return out if r.returncode == 0 and out else UNKNOWN
+
+
+def numba() -> str:
+    """Return numba's version with llvmlite's and the CPU LLVM compiles for (numba's machine code is this CPU's)."""
+    version = _version("numba")
+    if version in (NOT_INSTALLED, UNKNOWN):
+        return version
+    try:
+        from llvmlite import binding
+
+        host = binding.get_host_cpu_name()
+    except Exception:  # noqa: BLE001 - an llvmlite that cannot say
+        host = UNKNOWN
+    return f"{version} (llvmlite {_version('llvmlite')}, host CPU {host})"
 
 
 def _cpuinfo() -> list[str]:
