@@ -14,7 +14,8 @@ only when a workcell is built.
 - experiments and studies: :class:`Settings`, the ``experiments`` planners,
   :func:`run_plan`;
 - the results store: :func:`open_store`, read-only :func:`connect` (for
-  pandas) and :func:`query`, :func:`load_arms`, McNemar; episode videos
+  pandas) and :func:`query`, :func:`load_arms`, McNemar, what produced a run
+  (:class:`Provenance`) and two databases compared (:func:`compare_databases`); episode videos
   (:func:`render_video`, extra ``render``);
 - Gymnasium (optional extra ``gym``): :mod:`twoterm.gym` holds the
   environment and :class:`~twoterm.gym.SafetyFilterWrapper`; the environment
@@ -58,12 +59,14 @@ from twoterm_cli.filter.registry import register_fallback, register_predicate
 from twoterm_cli.policies.base import Policy
 from twoterm_cli.policies.registry import make_policy
 from twoterm_cli.records import EpisodeRecord
+from twoterm_cli.report.agreement import Agreement, compare_databases
 from twoterm_cli.report.data import ArmData, EpisodeSummary, load_arms
 from twoterm_cli.seeds import LAYOUT_STREAM, NOISE_STREAM, episode_rng
 from twoterm_cli.sensing import BiasedGeometry, SensingNoise
 from twoterm_cli.stats import mcnemar_exact
 from twoterm_cli.store import Store, open_store
 from twoterm_cli.store.engine import connect_readonly as _connect_readonly
+from twoterm_cli.store.provenance import Provenance
 from twoterm_cli.store.readonly import query
 from twoterm_cli.video import render_video
 from twoterm_cli.workcells.env import Observation, Workcell
@@ -99,6 +102,7 @@ __all__ = [
     "experiments", "Settings", "run_plan", "load_protocol", "plan_study", "run_study",
     # results
     "Store", "open_store", "connect", "query", "load_arms", "ArmData", "EpisodeSummary", "mcnemar_exact", "render_video",
+    "compare_databases", "Agreement", "Provenance",
     # errors
     "TwotermError", "InputError", "StoreError", "SimulationFailure", "PolicyFailure", "UnknownName",
     "__version__",
