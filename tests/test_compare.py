@@ -224,3 +224,27 @@ def test_a_sqlite_file_and_a_postgres_database_compare_alike(tmp_path, pg_url):
     ag = compare_databases(tmp_path / "s.db", pg_url)
     assert [(r.verdict, r.success_b, r.columns_differ) for r in ag.arms] == [
         ("outcomes differ within chance", 1, ("episodes.success",)), ("identical", 0, ())]
+
+
+def test_git_commit_is_the_checkouts_head_dirty_when_tracked_files_changed(tmp_path):
+    import subprocess
+
+    from twoterm_cli.store.provenance import git_commit
+
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    git = ["git", "-C", str(repo), "-c", "user.email=t@t", "-c", "user.name=t"]
+    subprocess.run(git + ["init", "-q"], check=True)
+    (repo / "a.txt").write_text("one\n")
+    subprocess.run(git + ["add", "a.txt"], check=True)
+    subprocess.run(git + ["commit", "-qm", "x"], check=True)
+    subprocess.run(git + ["tag", "v1"], check=True)  # a tag never replaces the commit
+    head = subprocess.run(git + ["rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    assert git_commit(repo) == head
+    (repo / "results.db").write_text("untracked\n")
+    assert git_commit(repo) == head  # an untracked file (a results database) is not a change
+    (repo / "a.txt").write_text("two\n")
+    assert git_commit(repo) == head + "-dirty"
+    plain = tmp_path / "plain"
+    plain.mkdir()
+    assert git_commit(plain) == "unknown"
