@@ -92,7 +92,7 @@ def _load_fixture(url: str, revision: str) -> None:
     engine.dispose()
 
 
-@pytest.mark.parametrize("revision", ["0001", "0002", "0003"])
+@pytest.mark.parametrize("revision", ["0001", "0002", "0003", "0004"])
 def test_every_earlier_revision_upgrades_then_works(db_url, revision):
     if db_url.startswith("postgresql"):
         _load_fixture(db_url, revision)
