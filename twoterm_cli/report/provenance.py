@@ -55,8 +55,12 @@ class ReportProvenance:
         if not self.differ:
             return None
         parts = [f"runs {', '.join(map(str, ids))}: {p.summary()}" for p, ids in self.builds]
-        return (f"the episodes of this report were computed by {len(self.builds)} different builds or machines; "
-                "numbers may differ between them (docs/guarantees.md): " + " | ".join(parts))
+        return (f"the episodes of this report were computed by {len(self.builds)} different builds or machines"
+                f"{self._unrecorded()}; numbers may differ between them (docs/guarantees.md): " + " | ".join(parts))
+
+    def _unrecorded(self) -> str:
+        # Runs stored before schema 0005 may have run on the same build as the others: not known.
+        return " (as far as recorded: some runs predate schema 0005)" if any(not p.recorded for p, _ in self.builds) else ""
 
     def to_json(self) -> str:
         """Return provenance.json: the builds (each with its runs and episode count) and every run; no timestamps."""
@@ -87,7 +91,7 @@ class ReportProvenance:
         rows.append("<tr><td>episodes</td>" + "".join(f"<td>{sum(cmd[i].episodes for i in ids)}</td>" for _, ids in builds) + "</tr>")
         sched = "; ".join(f"run {r.id} ({e(r.command)}): {e(r.provenance.executor)}, "
                           f"{r.provenance.workers if r.provenance.workers is not None else 'unknown'} workers" for r in self.runs)
-        warn = (f'<p class="warn">The episodes come from {len(builds)} different builds or machines: numbers may differ '
+        warn = (f'<p class="warn">The episodes come from {len(builds)} different builds or machines{e(self._unrecorded())}: numbers may differ '
                 "between them in the last digits or, for a few filtered episodes, in outcome (docs/guarantees.md).</p>"
                 if self.differ else "")
         return ('<section id="provenance"><h2>Provenance</h2>' + warn

@@ -90,7 +90,7 @@ class Provenance:
     @property
     def recorded(self) -> bool:
         """Return whether anything beyond twoterm's version was recorded (False for runs stored before schema 0005)."""
-        return any(getattr(self, f.name) not in (UNKNOWN, None) for f in fields(self) if f.name != "twoterm")
+        return any(getattr(self, f.name) not in (UNKNOWN, None, "") for f in fields(self) if f.name != "twoterm")
 
 
 #: Run-row columns (schema 0005) by Provenance field; ``twoterm`` is the older ``package_version`` column.
