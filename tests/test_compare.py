@@ -224,6 +224,10 @@ def test_a_sqlite_file_and_a_postgres_database_compare_alike(tmp_path, pg_url):
     ag = compare_databases(tmp_path / "s.db", pg_url)
     assert [(r.verdict, r.success_b, r.columns_differ) for r in ag.arms] == [
         ("outcomes differ within chance", 1, ("episodes.success",)), ("identical", 0, ())]
+    # --arm by an arm id of DB_A, by a config-hash prefix, by name.
+    filtered = arms[1].config_hash[:8]
+    for tokens, want in ((("1",), [1]), ((filtered,), [2]), (("conjunctive",), [2]), (("none", "retreat"), [1, 2])):
+        assert [r.arm_a for r in compare_databases(tmp_path / "s.db", pg_url, arms=tokens).arms] == want
 
 
 def test_git_commit_is_the_checkouts_head_dirty_when_tracked_files_changed(tmp_path):
