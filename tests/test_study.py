@@ -1,5 +1,6 @@
 """Study protocols: validation of the whole file, the paper's protocol, a small study end to end into a report."""
 
+import json
 import sqlite3
 import textwrap
 import tomllib
@@ -128,6 +129,8 @@ def test_small_study_end_to_end_into_a_report(tmp_path, short_wc):
     html = (out / "index.html").read_text()
     assert html.index('<table id="table-') == html.index('<table id="table-claims_scripted"')  # the first section
     assert "claims_scripted.csv" in names
+    prov = json.loads((out / "provenance.json").read_text())  # what computed the episodes (tests/test_compare.py)
+    assert prov["same_build"] and prov["runs"][0]["id"] == 1 and prov["runs"][0]["episodes"] == 8
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 0 and "0 episodes added" in r.output
     # Bad input exits 2 before anything is written.

@@ -8,6 +8,7 @@ import typer
 
 from .. import __version__
 from . import claims as _claims
+from . import compare as _compare
 from . import db as _db
 from . import episode as _episode
 from . import export as _export
@@ -43,6 +44,7 @@ app.command("sql")(_sql.sql)
 app.command("render")(_render.render)
 app.command("episode")(_episode.episode)
 app.command("export")(_export.export)
+app.command("compare")(_compare.compare)
 
 
 def _version(value: bool) -> None:
