@@ -17,8 +17,10 @@ import platform
 import subprocess
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from sqlalchemy import Connection, inspect, text
+if TYPE_CHECKING:
+    from sqlalchemy import Connection
 
 from .. import __version__
 
@@ -116,6 +118,8 @@ def from_columns(row) -> Provenance:
 
 def stored(conn: Connection) -> dict[int, Provenance]:
     """Return every run's provenance by run id, read on ``conn`` at any schema revision (before 0005: "unknown")."""
+    from sqlalchemy import inspect, text  # here, not at import: `twoterm sql` on a SQLite file loads no SQLAlchemy
+
     names = {c["name"] for c in inspect(conn).get_columns("runs")}
     have = [c for c in ("id", "package_version", *COLUMNS.values()) if c in names]
     # Column names are twoterm's own, never user input.
