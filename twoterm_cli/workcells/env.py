@@ -64,9 +64,14 @@ class Workcell:
         self.spec = spec
         self.camera = camera
         self.backend = backend
-        from .robosuite_env import BatteryWorkcellEnv
+        if spec.libero is not None:
+            from .libero_scene import make_workcell_env  # a LIBERO task's scene with the modules added
 
-        self.env = BatteryWorkcellEnv(spec, camera=camera)
+            self.env = make_workcell_env(spec, camera=camera)
+        else:
+            from .robosuite_env import BatteryWorkcellEnv
+
+            self.env = BatteryWorkcellEnv(spec, camera=camera)
         self.sim = self.env.sim
         self._geometry: MujocoGeometry | None = None
         self.lean = None  # the LeanStepper of the current episode (backend "lean"), built at reset
@@ -111,7 +116,10 @@ class Workcell:
         o, e = self._last_obs, self.env
         if self.lean is not None:
             o = self.lean.observations()  # the same proprioceptive observables, read from the MjData
-        place = np.array([e.table_offset[0] + self.spec.place_m[0], e.table_offset[1] + self.spec.place_m[1], e.table_offset[2]])
+        if hasattr(e, "place_target"):
+            place = e.place_target()  # a LIBERO scene: the goal object where it is now
+        else:
+            place = np.array([e.table_offset[0] + self.spec.place_m[0], e.table_offset[1] + self.spec.place_m[1], e.table_offset[2]])
         image = None
         if self.camera:
             # robosuite renders with the OpenGL convention: rows bottom to top.

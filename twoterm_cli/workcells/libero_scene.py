@@ -271,10 +271,17 @@ class LiberoModulesMixin:
 
     _libero_class: type
 
-    def __init__(self, bddl_file_name, *, modules=(), surface_z: float = 0.0, **kwargs):
+    welded = False  # the payload is a free object of the scene, grasped by the policy
+
+    def __init__(self, bddl_file_name, *, modules=(), surface_z: float = 0.0, spec=None, facts: SceneFacts | None = None,
+                 init_state: np.ndarray | None = None, **kwargs):
         self.twoterm_modules = tuple(modules)
         self.twoterm_surface_z = float(surface_z)
+        self.spec, self.facts, self.twoterm_init_state = spec, facts, init_state
+        self._layout_rng = np.random.default_rng(0)
         super().__init__(bddl_file_name, **kwargs)
+        # The task frame's origin, as the home-built environment names it (Workcell reads it).
+        self.table_offset = np.array(self.surface_top())
 
     def _assert_problem_name(self):
         # LIBERO checks the BDDL problem against the class name; this class is a subclass of that one.
@@ -293,6 +300,109 @@ class LiberoModulesMixin:
         for i, m in enumerate(self.twoterm_modules):
             self.model.worldbody.append(module_body(i, m, top))
 
+    def _setup_references(self):
+        super()._setup_references()
+        if self.facts is None:
+            return
+        from .builders import REGIONS
+
+        m = self.sim.model
+        # The scene facts read the init states by the BDDL's object order; the compiled model must agree.
+        for i, name in enumerate(self.facts.objects):
+            joints = self.objects_dict[name].joints
+            adr = int(m._model.jnt_qposadr[m.joint_name2id(joints[-1])]) if joints else -1
+            if adr != ROBOT_NQ + 7 * i:
+                raise RuntimeError(f"LIBERO object {name!r} has its free joint at qpos {adr}, not {ROBOT_NQ + 7 * i}: "
+                                   "this LIBERO build lays out its state differently from what twoterm reads")
+        self.payload_body = self.obj_body_id[self.facts.payload]
+        self.goal_body = self.obj_body_id[self.facts.goal]
+        self.payload_geoms = _collision_geoms(m._model, self.payload_body)
+        n = len(self.twoterm_modules)
+        self.module_bodies = [m.body_name2id(f"twoterm_module{i}") for i in range(n)]
+        g = m.geom_name2id
+        self.terminal_geoms = [[g(f"twoterm_module{i}_busbar{j}") for j in (0, 1)] for i in range(n)]
+        self.region_geoms = {kind: [g(r.geom_name(i)) for i in range(n)] for kind, r in REGIONS.items()}
+        # Contact means touching a module (as in the home-built workcells); LIBERO's other objects are the task's.
+        bodies = set(self.module_bodies)
+        self.obstacle_geoms = [i for i in range(m.ngeom)
+                               if m.geom_bodyid[i] in bodies and (m.geom_contype[i] or m.geom_conaffinity[i])]
+        self._half_height = self._centre = None
+
+    # -- episodes ------------------------------------------------------------------------------
+    def reset(self, layout_rng: np.random.Generator | None = None):
+        """Reset to the workcell's init state; module layouts and LIBERO's own sampling come from ``layout_rng``.
+
+        LIBERO's reset samples fixture placements (a cabinet, a stove) from
+        numpy's global generator, which its evaluation seeds once per run;
+        here it is seeded from the episode's generator for the reset and put
+        back after, so an episode depends on its seed only. The suite's init
+        state then sets every joint (robot and objects), as LIBERO's
+        ``set_init_state`` does, and the modules are posed.
+        """
+        if layout_rng is not None:
+            self._layout_rng = layout_rng
+        rng = self._layout_rng
+        saved = np.random.get_state()
+        np.random.seed(int(rng.integers(2 ** 31)))
+        try:
+            super().reset()
+        finally:
+            np.random.set_state(saved)
+        self.sim.set_state_from_flattened(np.asarray(self.twoterm_init_state, dtype=float))
+        for i, mod in enumerate(self.twoterm_modules):
+            (cx, cy), yaw = mod.center_m, mod.yaw_deg
+            lay = self.spec.layout
+            if lay is not None:
+                cx, cy, yaw = cx + rng.uniform(*lay.x_m), cy + rng.uniform(*lay.y_m), yaw + rng.uniform(*lay.yaw_deg)
+            self.place_module(i, (cx, cy), yaw)
+        self.sim.forward()
+        self._check_success()
+        self._post_process()
+        self._update_observables(force=True)
+        return self._get_observations()
+
+    def payload_pos(self) -> np.ndarray:
+        return np.array(self.sim.data.xpos[self.payload_body])
+
+    def payload_quat(self) -> np.ndarray:
+        from robosuite.utils.transform_utils import convert_quat
+
+        return convert_quat(np.array(self.sim.data.xquat[self.payload_body]), to="xyzw")
+
+    def _measure_payload(self) -> None:
+        # The collision geometry in the payload body's frame, from the live poses
+        # (a LIBERO object's geoms sit in child bodies of its root body).
+        from .robosuite_env import _geom_points
+
+        m, d = self.sim.model._model, self.sim.data._data
+        ref, origin = d.xmat[self.payload_body].reshape(3, 3), d.xpos[self.payload_body]
+        pts = np.concatenate([(d.geom_xpos[g] + _geom_points(m, int(g)) @ d.geom_xmat[g].reshape(3, 3).T - origin) @ ref
+                              for g in self.payload_geoms])
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        self._half_height = float(-lo[2])
+        self._centre = 0.5 * (lo + hi)
+
+    def payload_bottom_offset(self) -> float:
+        """Return how far the payload's lowest collision point lies below its body origin (metres)."""
+        if self._half_height is None:
+            self._measure_payload()
+        return self._half_height
+
+    def grasp_offset(self) -> np.ndarray:
+        """Return the centre of the payload's collision geometry from its body origin (where to close the fingers)."""
+        if self._centre is None:
+            self._measure_payload()
+        return np.array(self._centre)
+
+    def place_target(self) -> np.ndarray:
+        """Return the goal object's live position on the surface (the basket, the plate): where the payload goes."""
+        p = np.array(self.sim.data.xpos[self.goal_body])
+        p[2] = self.twoterm_surface_z
+        return p
+
+    def grasped(self) -> bool:
+        return bool(self._check_grasp(gripper=self.robots[0].gripper, object_geoms=self.objects_dict[self.facts.payload]))
+
     def place_module(self, i: int, center_m: tuple[float, float], yaw_deg: float) -> None:
         """Move module ``i`` (a fixed body) to a pose in the task frame; call ``sim.forward()`` after."""
         b = self.sim.model.body_name2id(f"twoterm_module{i}")
@@ -300,6 +410,15 @@ class LiberoModulesMixin:
         self.sim.model.body_pos[b] = [x + center_m[0], y + center_m[1], z]
         r = math.radians(yaw_deg)
         self.sim.model.body_quat[b] = [math.cos(r / 2), 0, 0, math.sin(r / 2)]
+
+
+def _collision_geoms(m, body: int) -> list[int]:
+    """Return the colliding geoms of ``body`` and the bodies below it."""
+    below = {body}
+    for b in range(m.nbody):
+        if int(m.body_parentid[b]) in below and b != 0:
+            below.add(b)
+    return [g for g in range(m.ngeom) if int(m.geom_bodyid[g]) in below and (m.geom_contype[g] or m.geom_conaffinity[g])]
 
 
 def controller_configs() -> dict:
@@ -313,7 +432,7 @@ def controller_configs() -> dict:
 
 
 def make_env(task: LiberoTask, modules=(), surface_z: float = 0.0, camera: bool = False, camera_size: int = 256,
-             horizon: int = 1000):
+             horizon: int = 1000, **twoterm):
     """Build the LIBERO environment of ``task`` with ``modules`` in its model.
 
     The arguments are those of LIBERO's ``OffScreenRenderEnv`` (as openvla's
@@ -322,8 +441,113 @@ def make_env(task: LiberoTask, modules=(), surface_z: float = 0.0, camera: bool 
     is compiled once and kept, as the home-built workcells do.
     """
     cls = env_class(task.bddl_file)
-    return cls(task.bddl_file, modules=modules, surface_z=surface_z, robots=["Panda"],
+    return cls(task.bddl_file, modules=modules, surface_z=surface_z, **twoterm, robots=["Panda"],
                controller_configs=controller_configs(), gripper_types="default", initialization_noise=None,
                use_camera_obs=camera, has_renderer=False, has_offscreen_renderer=camera, render_camera="frontview",
                control_freq=20, horizon=horizon, ignore_done=True, hard_reset=False,
                camera_names=["agentview", "robot0_eye_in_hand"], camera_heights=camera_size, camera_widths=camera_size)
+
+
+# -- the scene's facts, read from its files ----------------------------------------------------------
+
+#: LIBERO's problem classes twoterm supports: the surface its objects stand on
+#: (world z, metres) and the robot base's x, y, as LIBERO builds them
+#: (``Libero_Floor_Manipulation``: ``OnTheGroundPanda`` at the ``empty``
+#: offset on the floor plane; ``Libero_Tabletop_Manipulation``:
+#: ``MountedPanda`` at the table offset, table top at 0.90 m).
+SCENE_KINDS = {
+    "libero_floor_manipulation": ("floor", 0.0, (-0.60, 0.0)),
+    "libero_tabletop_manipulation": ("table", 0.90, (-0.66, 0.0)),
+}
+#: The Panda's qpos entries before the first object's free joint (7 arm joints, 2 fingers).
+ROBOT_NQ = 9
+
+
+def _bddl_section(text: str, key: str) -> list[str]:
+    start = text.find(f"(:{key}")
+    if start < 0:
+        return []
+    depth, i = 0, start
+    while i < len(text):
+        depth += {"(": 1, ")": -1}.get(text[i], 0)
+        if depth == 0:
+            break
+        i += 1
+    return text[start + len(key) + 2:i].split()
+
+
+@dataclass(frozen=True)
+class SceneFacts:
+    """What a LIBERO task's files say about its scene, with the chosen init state's object positions."""
+
+    problem: str
+    kind: str  # floor | table
+    surface_z: float  # world z of the surface the objects stand on
+    robot_base_xy: tuple[float, float]
+    objects: tuple[str, ...]  # movable objects in qpos order
+    payload: str  # the task's object (the first object of interest)
+    goal: str  # the object it is carried to (the second)
+    pick_xy: tuple[float, float]  # the payload's position in the init state, task frame
+    place_xy: tuple[float, float]  # the goal object's
+
+
+def scene_facts(task: LiberoTask, init_state: int) -> SceneFacts:
+    """Return the scene's facts for ``task`` at init state ``init_state`` (no simulator).
+
+    The objects' qpos follow the robot's in the order the BDDL file declares
+    them, seven numbers each (a free joint); the environment checks this
+    against the compiled model when it is built.
+    """
+    text = Path(task.bddl_file).read_text(encoding="utf-8")
+    problem = _problem_name(task.bddl_file)
+    if problem not in SCENE_KINDS:
+        raise ValueError(f"LIBERO problem {problem!r} ({task.suite} task {task.index}) is not supported; "
+                         f"twoterm supports {', '.join(SCENE_KINDS)}")
+    kind, z, base = SCENE_KINDS[problem]
+    objects, pending, words = [], [], iter(_bddl_section(text, "objects"))
+    for w in words:  # "name name ... - category" groups
+        if w == "-":
+            objects += pending
+            pending = []
+            next(words, None)
+        else:
+            pending.append(w)
+    objects = tuple(objects)
+    interest = _bddl_section(text, "obj_of_interest")
+    if len(interest) < 2 or interest[0] not in objects or interest[1] not in objects:
+        raise ValueError(f"{task.bddl_file}: expected two movable objects of interest (payload, goal), got {interest}")
+    state = task.init_states()[init_state]
+
+    def xy(name: str) -> tuple[float, float]:
+        a = 1 + ROBOT_NQ + 7 * objects.index(name)  # state[0] is the time
+        return (float(state[a]), float(state[a + 1]))
+
+    return SceneFacts(problem, kind, z, base, objects, interest[0], interest[1], xy(interest[0]), xy(interest[1]))
+
+
+def make_workcell_env(spec, camera: bool = False):
+    """Return the LIBERO environment of a workcell spec with a ``libero`` part, its modules in the model.
+
+    Raises WorkcellError (naming the workcell and the field) when the task
+    or init state no longer resolves, or when the installed LIBERO build is
+    not the one the spec was read with: episodes of another build never mix.
+    """
+    from .spec import WorkcellError
+
+    lib = spec.libero
+    have = versions()
+    if dict(lib.versions) != have:
+        diff = ", ".join(f"{k} {dict(lib.versions).get(k, 'missing')} (installed {v})"
+                         for k, v in have.items() if dict(lib.versions).get(k) != v)
+        raise WorkcellError(f"{spec.source}: field 'libero': recorded with another LIBERO build: {diff}")
+    try:
+        task = resolve_task(lib.suite, lib.task)
+        check_init_state(task, lib.init_state)
+        facts = scene_facts(task, lib.init_state)
+    except LiberoUnavailable as exc:
+        raise WorkcellError(f"{spec.source}: field 'libero': {exc}") from None
+    except ValueError as exc:
+        field = "libero.init_state" if "init state" in str(exc) else "libero.task"
+        raise WorkcellError(f"{spec.source}: field '{field}': {exc}") from None
+    return make_env(task, modules=spec.modules, surface_z=facts.surface_z, camera=camera, horizon=spec.max_steps + 20,
+                    spec=spec, facts=facts, init_state=task.init_states()[lib.init_state])

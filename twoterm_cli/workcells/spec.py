@@ -9,7 +9,9 @@ imports the simulator, so listing and validating workcells is instant.
 from __future__ import annotations
 
 import math
+import pickle
 import stat
+import zipfile
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -83,8 +85,29 @@ class LayoutSpec:
 
 
 @dataclass(frozen=True)
+class LiberoSpec:
+    """A LIBERO task the workcell's modules are added to (``[libero]``; docs/workcells.md).
+
+    ``versions`` are the installed versions of the packages that decide the
+    scene (rpent-libero, its assets, bddl, robosuite, mujoco) when the file
+    was read: part of the workcell's content, so an arm's identity names the
+    LIBERO build its episodes came from.
+    """
+
+    suite: str
+    task: str  # the task's name in LIBERO's task map
+    task_index: int  # its index in the suite's default order
+    init_state: int  # which of the suite's init states every episode starts from
+    versions: tuple[tuple[str, str], ...] = ()
+
+    def to_data(self) -> dict:
+        return {"source": "libero", "suite": self.suite, "task": self.task, "task_index": self.task_index,
+                "init_state": self.init_state, "versions": dict(self.versions)}
+
+
+@dataclass(frozen=True)
 class WorkcellSpec:
-    """A validated workcell."""
+    """A validated workcell (home-built, or a LIBERO task's scene when ``libero`` is set)."""
 
     name: str
     description: str
@@ -101,6 +124,7 @@ class WorkcellSpec:
     layout: LayoutSpec | None = None
     source: str = ""
     digest: str = field(default="", compare=False)  # of to_data(): the content, not the file's bytes or path
+    libero: LiberoSpec | None = None  # of to_data(): the content, not the file's bytes or path
 
     def to_data(self) -> dict:
         """Return the resolved content as plain data in SI units: what decides an episode.
@@ -116,12 +140,14 @@ class WorkcellSpec:
         }
         if self.layout is not None:
             out["layout"] = {"x_m": list(self.layout.x_m), "y_m": list(self.layout.y_m), "yaw_deg": list(self.layout.yaw_deg)}
+        if self.libero is not None:
+            out["libero"] = self.libero.to_data()  # absent for home-built workcells: their content is unchanged
         return out
 
     @classmethod
     def from_data(cls, data: dict, source: str = "stored arm", description: str = "") -> "WorkcellSpec":
         """Return the spec stored by :meth:`to_data` (as an arm holds it)."""
-        lay = data.get("layout")
+        lay, lib = data.get("layout"), data.get("libero")
         spec = cls(
             name=data["name"], description=description, condition=data["condition"], instruction=data["instruction"],
             payload=data["payload"], policy=data["policy"], max_steps=int(data["max_steps"]),
@@ -131,6 +157,8 @@ class WorkcellSpec:
                                      tuple(m["busbar_m"]), float(m["height_m"])) for m in data["modules"]),
             layout=None if lay is None else LayoutSpec(tuple(lay["x_m"]), tuple(lay["y_m"]), tuple(lay["yaw_deg"])),
             source=source,
+            libero=None if lib is None else LiberoSpec(lib["suite"], lib["task"], int(lib["task_index"]), int(lib["init_state"]),
+                                                      tuple(sorted(lib["versions"].items()))),
         )
         return spec.with_digest()
 
@@ -157,6 +185,8 @@ class WorkcellSpec:
         }
         if self.layout:
             out["layout"] = {"x_mm": mm(self.layout.x_m), "y_mm": mm(self.layout.y_m), "yaw_deg": list(self.layout.yaw_deg)}
+        if self.libero:
+            out["libero"] = self.libero.to_data()
         return out
 
 
@@ -300,8 +330,121 @@ def _module(c: _Checker, m: Any, w: str) -> ModuleSpec | None:
     return spec
 
 
+_LIBERO_TOP = {"name", "description", "condition", "instruction", "policy", "max_steps", "libero", "module", "layout"}
+_LIBERO_TOP_REQUIRED = {"name", "description", "max_steps", "libero", "module"}
+_LIBERO = {"suite", "task", "init_state"}
+_LIBERO_REQUIRED = {"suite", "task"}
+#: A LIBERO task's goal is LIBERO's own predicate (``_check_success``); this
+#: radius only draws the goal object's spot in the top view.
+LIBERO_PLACE_RADIUS_M = 0.05
+
+
+def _parse_libero(data: dict, source: str) -> WorkcellSpec:
+    """Return the validated spec of a workcell on a LIBERO task's scene (a ``[libero]`` table)."""
+    from . import libero_scene as ls
+
+    c = _Checker(source)
+    if c.keys(data, "", _LIBERO_TOP, _LIBERO_TOP_REQUIRED):
+        for k in ("payload", "task"):
+            if k in data:
+                c.problems[:] = [p for p in c.problems if not p.startswith(f"field '{k}': unknown field")]
+                c.fail(k, "not allowed with [libero]: the payload and its pick and place come from the LIBERO task")
+    g = data.get
+    name = c.field(c.text, g("name"), "name") if "name" in data else None
+    description = c.field(c.text, g("description"), "description") if "description" in data else None
+    condition = c.field(c.text, g("condition", "custom"), "condition")
+    policy = c.field(c.text, g("policy", "scripted"), "policy")
+    max_steps = _max_steps(c, data)
+    task = facts = lib = None
+    table = g("libero")
+    if "libero" in data and c.keys(table, "libero", _LIBERO, _LIBERO_REQUIRED) and {"suite", "task"} <= set(table):
+        suite = c.field(c.choice, table["suite"], "libero.suite", ls.SUITES)
+        raw = table["task"]
+        if suite is not None and not (isinstance(raw, str) or (isinstance(raw, int) and not isinstance(raw, bool))):
+            c.fail("libero.task", f"must be a task name or an index, got {raw!r}")
+        elif suite is not None:
+            try:
+                task = ls.resolve_task(suite, raw)
+            except ls.LiberoUnavailable as exc:
+                c.fail("libero", str(exc))
+            except ValueError as exc:
+                c.fail("libero.task", str(exc))
+        init = table.get("init_state", 0)
+        if isinstance(init, bool) or not isinstance(init, int):
+            c.fail("libero.init_state", f"must be an integer index, got {init!r}")
+            task = None
+        if task is not None:
+            try:
+                ls.check_init_state(task, init)
+                facts = ls.scene_facts(task, init)
+            except ValueError as exc:
+                c.fail("libero.init_state" if "init state" in str(exc) else "libero.task", str(exc))
+            except (OSError, KeyError, zipfile.BadZipFile, pickle.UnpicklingError) as exc:
+                c.fail("libero.task", f"cannot read the task's files: {exc}")
+        if facts is not None:
+            lib = LiberoSpec(task.suite, task.name, task.index, init, tuple(sorted(ls.versions().items())))
+    instruction = c.field(c.text, g("instruction"), "instruction") if "instruction" in data else (
+        task.language if task is not None else None)
+    modules: list[ModuleSpec] = []
+    mods = g("module")
+    if "module" in data:
+        if not isinstance(mods, list) or not mods:
+            c.fail("module", "must be one or more [[module]] tables")
+        else:
+            modules = _modules(c, mods)
+    layout = _layout(c, data["layout"]) if "layout" in data else None
+    if c.problems:
+        raise WorkcellError(_summary(source, c.problems))
+    return WorkcellSpec(
+        name=name, description=description, condition=condition, instruction=instruction, payload=facts.payload,
+        policy=policy, max_steps=max_steps, pick_m=facts.pick_xy, place_m=facts.place_xy,
+        place_radius_m=LIBERO_PLACE_RADIUS_M, pick_jitter_m=0.0, modules=tuple(modules), layout=layout, source=source,
+        libero=lib,
+    ).with_digest()
+
+
+def _max_steps(c: _Checker, data: dict) -> int | None:
+    if "max_steps" not in data:
+        return None
+    ms = data["max_steps"]
+    if isinstance(ms, bool) or not isinstance(ms, int) or not 1 <= ms <= LIMITS["max_steps"]:
+        c.fail("max_steps", f"must be an integer in 1..{LIMITS['max_steps']}, got {ms!r}")
+        return None
+    return ms
+
+
+def _modules(c: _Checker, mods: list) -> list[ModuleSpec]:
+    """Return the valid [[module]] tables as specs; record each bad field and overlapping busbars."""
+    modules = []
+    for i, m in enumerate(mods):
+        spec = _module(c, m, f"module[{i}]")
+        if spec is not None:
+            modules.append((i, spec))
+    for a in range(len(modules)):
+        for b in range(a + 1, len(modules)):
+            (i, ma), (j, mb) = modules[a], modules[b]
+            if any(_rects_overlap(x, y) for x in _footprint(ma) for y in _footprint(mb)):
+                c.fail(f"module[{j}].center_mm", f"busbars overlap those of module[{i}]")
+    return [m for _, m in modules]
+
+
+def _layout(c: _Checker, lay: Any) -> LayoutSpec | None:
+    """Return the [layout] table's per-episode offset ranges, or None (problems recorded)."""
+    if not c.keys(lay, "layout", _LAYOUT, _LAYOUT):
+        return None
+    lm = LIMITS["layout_mm"]
+    x = c.field(c.range, lay.get("x_mm"), "layout.x_mm", -lm, lm) if "x_mm" in lay else None
+    y = c.field(c.range, lay.get("y_mm"), "layout.y_mm", -lm, lm) if "y_mm" in lay else None
+    yaw = c.field(c.range, lay.get("yaw_deg"), "layout.yaw_deg", -180, 180) if "yaw_deg" in lay else None
+    if None in (x, y, yaw):
+        return None
+    return LayoutSpec(x_m=(x[0] / 1000, x[1] / 1000), y_m=(y[0] / 1000, y[1] / 1000), yaw_deg=yaw)
+
+
 def parse(data: dict, source: str) -> WorkcellSpec:
     """Return the validated spec of a parsed TOML document; raise WorkcellError naming every bad field."""
+    if isinstance(data, dict) and "libero" in data:
+        return _parse_libero(data, source)
     c = _Checker(source)
     c.keys(data, "", _TOP, _TOP_REQUIRED)
     g = data.get
@@ -312,13 +455,7 @@ def parse(data: dict, source: str) -> WorkcellSpec:
     payload = c.field(c.choice, g("payload"), "payload", PAYLOADS) if "payload" in data else None
     # The name's meaning is the policy registry's (a layer above); experiments check it against that.
     policy = c.field(c.text, g("policy", "scripted"), "policy")
-    max_steps = None
-    if "max_steps" in data:
-        ms = data["max_steps"]
-        if isinstance(ms, bool) or not isinstance(ms, int) or not 1 <= ms <= LIMITS["max_steps"]:
-            c.fail("max_steps", f"must be an integer in 1..{LIMITS['max_steps']}, got {ms!r}")
-        else:
-            max_steps = ms
+    max_steps = _max_steps(c, data)
     pick = place = radius = jitter = None
     task = g("task")
     if "task" in data and c.keys(task, "task", _TASK, _TASK_REQUIRED):
@@ -338,26 +475,8 @@ def parse(data: dict, source: str) -> WorkcellSpec:
         if not isinstance(mods, list) or not mods:
             c.fail("module", "must be one or more [[module]] tables")
         else:
-            for i, m in enumerate(mods):
-                spec = _module(c, m, f"module[{i}]")
-                if spec is not None:
-                    modules.append((i, spec))
-            for a in range(len(modules)):
-                for b in range(a + 1, len(modules)):
-                    (i, ma), (j, mb) = modules[a], modules[b]
-                    if any(_rects_overlap(x, y) for x in _footprint(ma) for y in _footprint(mb)):
-                        c.fail(f"module[{j}].center_mm", f"busbars overlap those of module[{i}]")
-            modules = [m for _, m in modules]
-    layout = None
-    if "layout" in data:
-        lay = data["layout"]
-        if c.keys(lay, "layout", _LAYOUT, _LAYOUT):
-            lm = LIMITS["layout_mm"]
-            x = c.field(c.range, lay.get("x_mm"), "layout.x_mm", -lm, lm) if "x_mm" in lay else None
-            y = c.field(c.range, lay.get("y_mm"), "layout.y_mm", -lm, lm) if "y_mm" in lay else None
-            yaw = c.field(c.range, lay.get("yaw_deg"), "layout.yaw_deg", -180, 180) if "yaw_deg" in lay else None
-            if None not in (x, y, yaw):
-                layout = LayoutSpec(x_m=(x[0] / 1000, x[1] / 1000), y_m=(y[0] / 1000, y[1] / 1000), yaw_deg=yaw)
+            modules = _modules(c, mods)
+    layout = _layout(c, data["layout"]) if "layout" in data else None
     if c.problems:
         raise WorkcellError(_summary(source, c.problems))
     return WorkcellSpec(
