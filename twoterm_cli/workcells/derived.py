@@ -71,11 +71,12 @@ def layout_warnings(spec: WorkcellSpec) -> list[str]:
 
 
 def _reach_and_layout_warnings(spec: WorkcellSpec) -> list[str]:
-    from .spec import BENCH_HALF_M, REACH_M, ROBOT_BASE_M
+    from .spec import BENCH_HALF_M, REACH_M
 
     out = []
+    base = spec.robot_base_m()  # a LIBERO scene's robot stands elsewhere than the home-built bench's
     for i, m in enumerate(spec.modules):
-        near = min(math.dist(t, ROBOT_BASE_M) for t in m.terminal_centers_xy())
+        near = min(math.dist(t, base) for t in m.terminal_centers_xy())
         if near > REACH_M:
             out.append(f"module[{i}] is {near * 1000:.0f} mm from the robot's base, beyond its reach "
                        f"({REACH_M * 1000:g} mm): the payload can never come near it")

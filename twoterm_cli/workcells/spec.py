@@ -100,6 +100,12 @@ class LiberoSpec:
     init_state: int  # which of the suite's init states every episode starts from
     versions: tuple[tuple[str, str], ...] = ()
 
+    def facts(self):
+        """Return the scene's facts (:class:`~.libero_scene.SceneFacts`), read from LIBERO's files."""
+        from . import libero_scene as ls
+
+        return ls.scene_facts(ls.resolve_task(self.suite, self.task), self.init_state)
+
     def to_data(self) -> dict:
         return {"source": "libero", "suite": self.suite, "task": self.task, "task_index": self.task_index,
                 "init_state": self.init_state, "versions": dict(self.versions)}
@@ -161,6 +167,10 @@ class WorkcellSpec:
                                                       tuple(sorted(lib["versions"].items()))),
         )
         return spec.with_digest()
+
+    def robot_base_m(self) -> tuple[float, float]:
+        """Return where the robot's base stands in this workcell's frame (the LIBERO scene's, or the bench's)."""
+        return tuple(self.libero.facts().robot_base_xy) if self.libero is not None else ROBOT_BASE_M
 
     def with_digest(self) -> "WorkcellSpec":
         """Return this spec with ``digest`` set from its content."""

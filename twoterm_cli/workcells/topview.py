@@ -10,7 +10,7 @@ import math
 from pathlib import Path
 
 from .derived import module_geometry
-from .spec import BENCH_HALF_M, REACH_M, ROBOT_BASE_M, WorkcellSpec
+from .spec import BENCH_HALF_M, REACH_M, WorkcellSpec
 
 
 def _rect(ax, cx, cy, along, across, yaw_deg, **kw):
@@ -20,6 +20,26 @@ def _rect(ax, cx, cy, along, across, yaw_deg, **kw):
     r = Rectangle((-along / 2, -across / 2), along, across, **kw)
     r.set_transform(Affine2D().rotate_deg(yaw_deg).translate(cx, cy) + ax.transData)
     ax.add_patch(r)
+
+
+def _libero_objects(ax, spec: WorkcellSpec) -> None:
+    # The LIBERO scene's other movable objects where the init state puts them (read from its files).
+    from . import libero_scene as ls
+
+    lib = spec.libero
+    task = ls.resolve_task(lib.suite, lib.task)
+    facts, state = lib.facts(), task.init_states()[lib.init_state]
+    for k, name in enumerate(facts.objects):
+        if name in (facts.payload, facts.goal):
+            continue
+        a = 1 + ls.ROBOT_NQ + 7 * k
+        x, y = state[a] * 1000, state[a + 1] * 1000
+        ax.plot(x, y, "s", color="#a08060", ms=6, zorder=3)
+        ax.annotate(name, (x, y), (x + 12, y - 18), fontsize=6, color="#705030")
+    ax.annotate(f"payload: {facts.payload}", (spec.pick_m[0] * 1000, spec.pick_m[1] * 1000),
+                (spec.pick_m[0] * 1000 + 15, spec.pick_m[1] * 1000 - 60), fontsize=7)
+    ax.annotate(f"goal: {facts.goal}", (spec.place_m[0] * 1000, spec.place_m[1] * 1000),
+                (spec.place_m[0] * 1000 + 15, spec.place_m[1] * 1000 + 45), fontsize=7)
 
 
 def write_topview(spec: WorkcellSpec, path: str | Path, w_range_mm: tuple[float, float] | None = None) -> Path:
@@ -34,10 +54,13 @@ def write_topview(spec: WorkcellSpec, path: str | Path, w_range_mm: tuple[float,
     hx, hy = (h * mm for h in BENCH_HALF_M)
     fig, ax = plt.subplots(figsize=(6.4, 5.6), dpi=120)
     ax.add_patch(Rectangle((-hx, -hy), 2 * hx, 2 * hy, facecolor="#f3efe6", edgecolor="#8a7f6a", lw=1.2, zorder=0))
-    bx, by = ROBOT_BASE_M[0] * mm, ROBOT_BASE_M[1] * mm
+    base = spec.robot_base_m()
+    bx, by = base[0] * mm, base[1] * mm
     ax.add_patch(Circle((bx, by), 60, facecolor="#b0b0b0", edgecolor="k", zorder=2))
     ax.annotate("robot base", (bx, by), (bx + 70, by - 110), fontsize=8)
     ax.add_patch(Circle((bx, by), REACH_M * mm, fill=False, ls=":", color="grey", lw=0.8, zorder=1))
+    if spec.libero is not None:
+        _libero_objects(ax, spec)
     (px, py), (qx, qy) = ((v * mm for v in spec.pick_m), (v * mm for v in spec.place_m))
     ax.plot([px, qx], [py, qy], "--", color="#2060c0", lw=1.2, zorder=3, label="route (pick to place)")
     ax.plot(px, py, "o", color="#2060c0", ms=7, zorder=4)
@@ -58,6 +81,10 @@ def write_topview(spec: WorkcellSpec, path: str | Path, w_range_mm: tuple[float,
                     (cx, cy), (cx + 60, cy + 50 + 40 * g.index), fontsize=7,
                     arrowprops=dict(arrowstyle="-", color="0.4", lw=0.6))
     title = f"{spec.name}: top view, bench frame (mm)"
+    if spec.libero is not None:
+        lib = spec.libero
+        title = (f"{spec.name}: top view, task frame (mm)\n{lib.suite} task {lib.task_index}, init state {lib.init_state}, "
+                 f"on the {lib.facts().kind}")
     if w_range_mm:
         title += f"\n{spec.payload}: half-extent w {w_range_mm[0]:g}-{w_range_mm[1]:g} mm"
     ax.set_title(title, fontsize=10)
