@@ -21,6 +21,14 @@ controller objects when the stepper is built (after ``env.reset()``), so the
 stepper follows the configuration robosuite loaded; configurations it does not
 implement (interpolators, variable impedance, absolute input, world frame,
 position/orientation limits, coupled pos/ori) raise :class:`LeanUnsupported`.
+
+LIBERO's environments (:mod:`.libero_scene`) are robosuite environments with
+this same Panda, OSC_POSE and gripper configuration (robosuite's default
+Panda controller, ``control_freq`` 20, ``lite_physics``), so the stepper
+applies to them unchanged: their ``env.step`` adds per-step bookkeeping of
+its own (``_post_process``, which only tasks with tracked object states
+such as a stove's flame use; those raise :class:`LeanUnsupported`) and the
+observables of every object in the scene, none of which moves the physics.
 """
 
 from __future__ import annotations
@@ -283,6 +291,12 @@ class LeanStepper:
             raise LeanUnsupported(f"one arm with a gripper supported, got parts {list(parts)}")
         arm, grip = parts[arm_name], parts[grip_name]
         self._check(arm, grip, robot.gripper[arm_name])
+        if getattr(env, "tracking_object_states_change", None):
+            # LIBERO's env.step ends with _post_process, which updates the state of objects
+            # whose looks follow their joints (a stove's flame, a light); the lean step does
+            # not, and the restore in Workcell.restoring would not capture that state.
+            names = ", ".join(type(s).__name__ for s in env.tracking_object_states_change)
+            raise LeanUnsupported(f"lean path does not update LIBERO's tracked object states ({names})")
         self.n_substeps = int(env.control_timestep / env.model_timestep)  # as env.step counts them
         self.action_dim = int(robot.action_dim)
         self.eef_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, arm.ref_name)
