@@ -1,10 +1,12 @@
 """Control steps per second: raw robosuite env.step vs the lean stepper, and the unfiltered and filtered episode loops.
 
-    python benchmarks/step_rate.py [--steps 600] [--rounds 3]
+    python benchmarks/step_rate.py [--steps 600] [--rounds 3] [--workcell frontier_bench] [--raw-only]
 
-All run the same robot, controller and workcell (frontier bench) in one
-process: (1) raw ``env.step`` and (2) the lean stepper (``LeanStepper.step``,
-backend "lean"), both replaying the scripted policy's actions recorded in one
+All run the same robot, controller and workcell (``--workcell``, default the
+frontier bench; a LIBERO workcell such as ``libero_frontier_bench`` times
+LIBERO's own ``env.step``, target lean >= 4x) in one process: (1) raw
+``env.step`` and (2) the lean stepper (``LeanStepper.step``, backend
+"lean"), both replaying the scripted policy's actions recorded in one
 run, timed alternately episode by episode (``--rounds`` passes over the
 actions) so that load from other processes falls on both alike; (3) the
 unfiltered episode loop (policy + per-step true-geometry scoring) and (4) the
@@ -65,8 +67,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=600)
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--workcell", default="frontier_bench")
+    ap.add_argument("--raw-only", action="store_true", help="time raw env.step and lean steps only, not the episode loops")
     args = ap.parse_args()
-    wc = Workcell(load("frontier_bench"))
+    spec = load(args.workcell)
+    # LIBERO's env.step also updates the observables of every object in its scene, more
+    # bookkeeping than the home-built scenes carry: the issue's target there is 4x.
+    target = 4.0 if getattr(spec, "libero", None) is not None else 2.5
+    wc = Workcell(spec)
     pol = make_policy("scripted")
     # Record actions once so raw stepping replays a realistic trajectory.
     episodes, total, seed = [], 0, 0
@@ -88,16 +96,19 @@ def main() -> None:
     LeanStepper(wc.env).step(np.zeros(7))  # compile (or load) the lean kernels
     rates = _raw_rates(wc, episodes, args.rounds)
     (raw, raw_cpu), (lean, lean_cpu) = rates["robosuite"], rates["lean"]
-    unf, n1 = _loop_rate(wc, pol, None, args.steps)
-    filt = make_filter(ArmConfig("frontier_bench", "scripted", "composite", 0.02, 0.005, "retreat"))
-    fil, n2 = _loop_rate(wc, pol, filt, args.steps)
-    wl = Workcell(load("frontier_bench"), backend="lean")
-    unf_l, n3 = _loop_rate(wl, pol, None, args.steps)
-    fil_l, n4 = _loop_rate(wl, pol, filt, args.steps)
+    print(f"workcell {args.workcell}: {type(wc.env).__module__}.{type(wc.env).__name__}")
     print(f"raw robosuite env.step:        {raw:7.1f} steps/s ({total * args.rounds} steps, alternating with lean); "
           f"{raw_cpu:.1f} per CPU second")
     print(f"raw lean step:                 {lean:7.1f} steps/s ({total * args.rounds} steps)  {lean / raw:.2f}x robosuite "
-          f"(target >= 2.5); {lean_cpu:.1f} per CPU second, {lean_cpu / raw_cpu:.2f}x")
+          f"(target >= {target:g}); {lean_cpu:.1f} per CPU second, {lean_cpu / raw_cpu:.2f}x")
+    if args.raw_only:
+        return
+    unf, n1 = _loop_rate(wc, pol, None, args.steps)
+    filt = make_filter(ArmConfig(args.workcell, "scripted", "composite", 0.02, 0.005, "retreat"))
+    fil, n2 = _loop_rate(wc, pol, filt, args.steps)
+    wl = Workcell(spec, backend="lean")
+    unf_l, n3 = _loop_rate(wl, pol, None, args.steps)
+    fil_l, n4 = _loop_rate(wl, pol, filt, args.steps)
     print(f"unfiltered episode loop:       {unf:7.1f} steps/s ({n1} steps)  {unf / raw:.3f}x raw (target >= 0.9)")
     print(f"filtered loop (composite+ret): {fil:7.1f} steps/s ({n2} steps)  {fil / unf:.3f}x unfiltered (target >= 0.85)")
     print(f"lean unfiltered loop:          {unf_l:7.1f} steps/s ({n3} steps)  {unf_l / unf:.2f}x robosuite loop")
