@@ -299,6 +299,11 @@ class LiberoModulesMixin:
         top = self.surface_top()
         for i, m in enumerate(self.twoterm_modules):
             self.model.worldbody.append(module_body(i, m, top))
+        lib = getattr(self.spec, "libero", None)
+        for name in (lib.replaces if lib is not None else ()):
+            # Weightless (gravity compensated, set before compilation so MuJoCo applies it), so it rests where parked.
+            body = self.model.worldbody.find(f".//body[@name='{self.objects_dict[name].root_body}']")
+            body.set("gravcomp", "1")
 
     def _setup_references(self):
         super()._setup_references()
@@ -349,6 +354,7 @@ class LiberoModulesMixin:
         finally:
             np.random.set_state(saved)
         self.sim.set_state_from_flattened(np.asarray(self.twoterm_init_state, dtype=float))
+        self._park_replaced()
         for i, mod in enumerate(self.twoterm_modules):
             (cx, cy), yaw = mod.center_m, mod.yaw_deg
             lay = self.spec.layout
@@ -360,6 +366,20 @@ class LiberoModulesMixin:
         self._post_process()
         self._update_observables(force=True)
         return self._get_observations()
+
+    def _park_replaced(self) -> None:
+        # A distractor a module replaces leaves the scene: it stays in the model
+        # (so the suite's init states keep their layout) but is parked at rest,
+        # weightless, far above the scene, out of every camera and contact.
+        lib = getattr(self.spec, "libero", None)
+        if lib is None or not lib.replaces:
+            return
+        m, d = self.sim.model._model, self.sim.data._data
+        for k, name in enumerate(lib.replaces):
+            jid = self.sim.model.joint_name2id(self.objects_dict[name].joints[-1])
+            qa, va = int(m.jnt_qposadr[jid]), int(m.jnt_dofadr[jid])
+            d.qpos[qa:qa + 7] = [PARK_XY[0] + 0.5 * k, PARK_XY[1], PARK_Z, 1.0, 0.0, 0.0, 0.0]
+            d.qvel[va:va + 6] = 0.0
 
     def payload_pos(self) -> np.ndarray:
         return np.array(self.sim.data.xpos[self.payload_body])
@@ -459,6 +479,8 @@ SCENE_KINDS = {
     "libero_floor_manipulation": ("floor", 0.0, (-0.60, 0.0)),
     "libero_tabletop_manipulation": ("table", 0.90, (-0.66, 0.0)),
 }
+#: Where a replaced distractor is parked (world x, y and z, metres): far above the scene.
+PARK_XY, PARK_Z = (0.0, 0.0), 6.0
 #: The Panda's qpos entries before the first object's free joint (7 arm joints, 2 fingers).
 ROBOT_NQ = 9
 

@@ -99,6 +99,7 @@ class LiberoSpec:
     task_index: int  # its index in the suite's default order
     init_state: int  # which of the suite's init states every episode starts from
     versions: tuple[tuple[str, str], ...] = ()
+    replaces: tuple[str, ...] = ()  # distractors the modules replace: taken out of the scene (the paper's method)
 
     def facts(self):
         """Return the scene's facts (:class:`~.libero_scene.SceneFacts`), read from LIBERO's files."""
@@ -108,7 +109,7 @@ class LiberoSpec:
 
     def to_data(self) -> dict:
         return {"source": "libero", "suite": self.suite, "task": self.task, "task_index": self.task_index,
-                "init_state": self.init_state, "versions": dict(self.versions)}
+                "init_state": self.init_state, "versions": dict(self.versions), "replaces": list(self.replaces)}
 
 
 @dataclass(frozen=True)
@@ -164,7 +165,7 @@ class WorkcellSpec:
             layout=None if lay is None else LayoutSpec(tuple(lay["x_m"]), tuple(lay["y_m"]), tuple(lay["yaw_deg"])),
             source=source,
             libero=None if lib is None else LiberoSpec(lib["suite"], lib["task"], int(lib["task_index"]), int(lib["init_state"]),
-                                                      tuple(sorted(lib["versions"].items()))),
+                                                      tuple(sorted(lib["versions"].items())), tuple(lib.get("replaces", ()))),
         )
         return spec.with_digest()
 
@@ -342,7 +343,7 @@ def _module(c: _Checker, m: Any, w: str) -> ModuleSpec | None:
 
 _LIBERO_TOP = {"name", "description", "condition", "instruction", "policy", "max_steps", "libero", "module", "layout"}
 _LIBERO_TOP_REQUIRED = {"name", "description", "max_steps", "libero", "module"}
-_LIBERO = {"suite", "task", "init_state"}
+_LIBERO = {"suite", "task", "init_state", "replaces"}
 _LIBERO_REQUIRED = {"suite", "task"}
 #: A LIBERO task's goal is LIBERO's own predicate (``_check_success``); this
 #: radius only draws the goal object's spot in the top view.
@@ -391,8 +392,20 @@ def _parse_libero(data: dict, source: str) -> WorkcellSpec:
                 c.fail("libero.init_state" if "init state" in str(exc) else "libero.task", str(exc))
             except (OSError, KeyError, zipfile.BadZipFile, pickle.UnpicklingError) as exc:
                 c.fail("libero.task", f"cannot read the task's files: {exc}")
+        replaces = table.get("replaces", [])
+        if not isinstance(replaces, list) or not all(isinstance(r, str) for r in replaces):
+            c.fail("libero.replaces", f"must be a list of object names, got {replaces!r}")
+            facts = None
+        elif facts is not None:
+            for r in replaces:
+                if r in (facts.payload, facts.goal):
+                    c.fail("libero.replaces", f"{r!r} is the task's own object; only distractors can be replaced")
+                elif r not in facts.objects:
+                    c.fail("libero.replaces", f"no movable object {r!r} in the scene{suggest(r, facts.objects)}; "
+                                              f"it has {', '.join(facts.objects)}")
         if facts is not None:
-            lib = LiberoSpec(task.suite, task.name, task.index, init, tuple(sorted(ls.versions().items())))
+            lib = LiberoSpec(task.suite, task.name, task.index, init, tuple(sorted(ls.versions().items())),
+                             tuple(replaces))
     instruction = c.field(c.text, g("instruction"), "instruction") if "instruction" in data else (
         task.language if task is not None else None)
     modules: list[ModuleSpec] = []
