@@ -102,7 +102,12 @@ class EpisodeStart:
 def start_episode(workcell: Workcell, policy, seed: int, instruction: str | None, max_steps: int | None) -> EpisodeStart:
     """Reset the workcell and the policy for ``seed`` and run the policy's settle steps."""
     spec = workcell.spec
+    bind = getattr(policy, "bind", None)
+    if bind is not None:  # a policy whose defaults come from the workcell (OpenVLA in a LIBERO scene)
+        bind(spec)
     steps = spec.max_steps if max_steps is None else min(max_steps, spec.max_steps)
+    if getattr(policy, "step_budget", None):
+        steps = min(steps, policy.step_budget)
     obs = workcell.reset(seed, episode_rng(seed, LAYOUT_STREAM))
     policy.reset(seed, instruction or spec.instruction)
     hold = np.zeros(workcell.action_dim)
