@@ -15,7 +15,7 @@ from PIL import Image  # noqa: E402
 from twoterm_cli.cli import app  # noqa: E402
 from twoterm_cli.policies.base import PolicyError  # noqa: E402
 from twoterm_cli.policies.openvla import (  # noqa: E402
-    OpenVLAPolicy, check_openvla, postprocess_action, preprocess_image, prompt_for,
+    OpenVLAPolicy, center_crop_resize, check_openvla, jpeg_round_trip, postprocess_action, preprocess_image, prompt_for,
 )
 
 RAW_ACTION = np.array([0.5, -2.0, 0.1, 0.0, 0.02, -0.03, 0.8], dtype=np.float32)
@@ -62,20 +62,43 @@ def test_image_rotation_resize_and_crop():
     img = np.asarray(preprocess_image(up))
     assert img.shape == (224, 224, 3)
     # Raw robosuite frames are bottom-up; rotating the raw frame by 180 degrees
-    # leaves the upright frame mirrored left-right: red ends up top-right.
-    assert tuple(img[20, 200]) == (255, 0, 0) and tuple(img[20, 20]) == (0, 255, 0)
-    assert tuple(img[200, 200]) == (0, 0, 255)
-    ref = np.asarray(Image.fromarray(np.ascontiguousarray(up[:, ::-1])).resize((224, 224), Image.Resampling.LANCZOS))
+    # leaves the upright frame mirrored left-right: red ends up top-right
+    # (within a few levels: the JPEG round trip).
+    near = lambda px, rgb: np.abs(px.astype(int) - rgb).max() <= 4  # noqa: E731
+    assert near(img[20, 200], (255, 0, 0)) and near(img[20, 20], (0, 255, 0))
+    assert near(img[200, 200], (0, 0, 255)) and near(img[200, 20], (255, 255, 255))
+    ref = np.asarray(Image.fromarray(jpeg_round_trip(np.ascontiguousarray(up[:, ::-1]))).resize((224, 224), Image.Resampling.LANCZOS))
     np.testing.assert_array_equal(img, ref)
     crop = np.asarray(preprocess_image(up, center_crop=True))
     assert crop.shape == (224, 224, 3)
-    side = np.sqrt(0.9) * 224
-    off = (224 - side) / 2
-    ref_c = np.asarray(Image.fromarray(ref).resize((224, 224), Image.Resampling.BILINEAR, box=(off, off, off + side, off + side)))
-    np.testing.assert_array_equal(crop, ref_c)
+    np.testing.assert_array_equal(crop, center_crop_resize(ref))
     assert not np.array_equal(crop, img)
     with pytest.raises(ValueError):
         preprocess_image(np.zeros((10, 10), dtype=np.uint8))
+
+
+def test_jpeg_round_trip_is_lossy_and_close():
+    rng = np.random.default_rng(0)
+    smooth = np.repeat(np.repeat(rng.integers(0, 256, (16, 16, 3), dtype=np.uint8), 16, 0), 16, 1)
+    out = jpeg_round_trip(smooth)
+    assert out.shape == smooth.shape and out.dtype == np.uint8
+    assert not np.array_equal(out, smooth) and np.abs(out.astype(int) - smooth).mean() < 8.0
+
+
+def test_center_crop_is_tensorflow_s_crop_and_resize():
+    """The box, the corner-aligned bilinear sampling and the uint8 conversion of openvla's crop_and_resize."""
+    # A horizontal ramp 0..223: TF samples x = lo (W - 1) + j (hi - lo)(W - 1)/(W - 1) in float32,
+    # interpolates linearly (exact on a ramp), and converts v/255 * 255.5 truncated.
+    ramp = np.tile(np.arange(224, dtype=np.uint8)[None, :, None], (224, 1, 3))
+    out = center_crop_resize(ramp)
+    side = np.float32(np.sqrt(np.float32(0.9)))
+    lo = (np.float32(1) - side) / np.float32(2)
+    x = lo * np.float32(223) + np.arange(224, dtype=np.float32) * (side * np.float32(223) / np.float32(223))
+    expect = np.clip((x / np.float32(255)) * np.float32(255.5), 0, 255).astype(np.uint8)
+    assert np.abs(out[100, :, 0].astype(int) - expect).max() <= 1  # float32 rounding of the lerp at most
+    assert out[0, 0, 0] == 5 and out[0, -1, 0] == 217  # the crop keeps sqrt(0.9) of each side: 5.7 .. 217.3
+    flat = np.full((224, 224, 3), 77, dtype=np.uint8)
+    np.testing.assert_array_equal(center_crop_resize(flat), flat)  # 77/255*255.5 = 77.15, truncated
 
 
 def test_prompt_and_gripper_postprocessing():
@@ -144,3 +167,84 @@ def test_cli_refuses_before_any_episode(tmp_path):
     (model / "model.safetensors").write_bytes(b"")
     r = CliRunner().invoke(app, ["reach", "--policy", f"openvla:{model}", "--episodes", "1", "--db", str(db)])
     assert r.exit_code == 2 and "--trust-remote-code" in r.output and not db.exists()
+
+
+def test_bind_takes_the_libero_suites_defaults():
+    from types import SimpleNamespace
+
+    from twoterm_cli.policies.openvla import TASK_MAX_STEPS
+
+    lib = lambda suite: SimpleNamespace(libero=SimpleNamespace(suite=suite))  # noqa: E731
+    model = StandInVLA()
+    p = OpenVLAPolicy(model, StandInProcessor(), device="cpu", dtype=torch.float32)
+    p.bind(lib("libero_spatial"))
+    assert p.unnorm_key == "libero_spatial" and p.step_budget == TASK_MAX_STEPS["libero_spatial"] == 220
+    p.bind(SimpleNamespace(libero=None))  # a home-built workcell: the options as given
+    assert p.unnorm_key is None and p.step_budget is None
+    # openvla's check: a checkpoint trained on the no-noops dataset carries only that key.
+    model.norm_stats = {"libero_object_no_noops": {}}
+    p.bind(lib("libero_object"))
+    assert p.unnorm_key == "libero_object_no_noops" and p.step_budget == 280
+    with pytest.raises(PolicyError, match="libero_goal"):
+        p.bind(lib("libero_goal"))
+    explicit = OpenVLAPolicy(model, StandInProcessor(), unnorm_key="libero_object_no_noops")
+    explicit.bind(lib("libero_10"))
+    assert explicit.unnorm_key == "libero_object_no_noops" and explicit.step_budget == 520
+
+
+def _openvla_pipeline(raw: np.ndarray) -> np.ndarray:
+    """openvla's get_libero_image + resize_image on LIBERO's raw frame, written out again: rotate, JPEG, Lanczos 224."""
+    import io
+
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(raw[::-1, ::-1])).save(buf, format="JPEG", quality=95, subsampling="4:2:0")
+    return np.asarray(Image.open(buf).convert("RGB").resize((224, 224), Image.Resampling.LANCZOS))
+
+
+@pytest.mark.slow
+def test_libero_episode_feeds_libero_s_own_observation_rotated_and_resized():
+    """End to end in a LIBERO workcell: settle steps, the suite's unnorm key, the task language, and the image."""
+    pytest.importorskip("libero", reason="LIBERO is not installed (the libero extra)")
+    from twoterm_cli.episodes import run_episode
+    from twoterm_cli.workcells.env import Workcell
+    from twoterm_cli.workcells.libero_scene import resolve_task
+    from twoterm_cli.workcells.spec import load
+
+    spec = load("libero_frontier_bench")
+    model, proc = StandInVLA(), StandInProcessor()
+    policy = OpenVLAPolicy(model, proc, device="cpu", dtype=torch.float32)
+    wc = Workcell(spec, camera=True)
+    # What LIBERO's own env.step returns (the dict openvla's evaluation reads), and the last one
+    # before each action is asked for: the frame openvla would be given at that step.
+    returned, own = [], []
+    step, act = wc.env.step, policy.act
+
+    def recording_step(action):
+        out = step(action)
+        returned.append(np.array(out[0]["agentview_image"]))
+        return out
+
+    def recording_act(obs):
+        own.append(returned[-1])
+        return act(obs)
+
+    wc.env.step = recording_step
+    policy.act = recording_act
+    try:
+        rec = run_episode(wc, policy, seed=2, max_steps=2).record
+    finally:
+        wc.close()
+    assert rec.steps == 2 and wc.t == 10 + 2 and len(returned) == 12  # ten no-op settle steps, then the policy
+    assert spec.libero.suite == "libero_object"
+    assert policy.unnorm_key == "libero_object" and policy.step_budget == 280
+    assert all(c["unnorm_key"] == "libero_object" and c["do_sample"] is False for c in model.calls)
+    language = resolve_task("libero_object", spec.libero.task).language  # LIBERO's: the task name, spaced
+    assert language == spec.libero.task.replace("_", " ") and language.startswith("pick up the")
+    assert proc.prompts[0] == prompt_for(language) == f"In: What action should the robot take to {language}?\nOut:"
+    assert own[0].shape == (256, 256, 3) and own[0].std() > 5.0  # LIBERO's agentview at 256 px, a real frame
+    assert proc.images[0].shape == (224, 224, 3) and model.calls[0]["shape"] == (1, 3, 224, 224)
+    for raw, given in zip(own, proc.images):
+        np.testing.assert_array_equal(given, _openvla_pipeline(raw))
+        # Orientation: the rotated frame, not the raw one, nor either flip alone.
+        for wrong in (raw, raw[::-1], raw[:, ::-1]):
+            assert np.abs(given.astype(int) - _openvla_pipeline(np.ascontiguousarray(wrong[::-1, ::-1]))).mean() > 3.0
