@@ -27,6 +27,34 @@ def _str(s: str) -> str:
     return json.dumps(s, ensure_ascii=False)  # a JSON string is a valid TOML basic string
 
 
+def _libero_head(spec: WorkcellSpec, name: str | None) -> list[str]:
+    # A LIBERO workcell: its payload, pick and place come from the task, so [libero] replaces [task] and payload.
+    lib = spec.libero
+    return [
+        f"# A twoterm workcell on a LIBERO scene, written from {spec.source or spec.name} by `twoterm workcells init`.",
+        "# Lengths in millimetres, angles in degrees, in the task frame: LIBERO's workspace origin on the",
+        "# surface the task's objects stand on (the table top, or the floor in LIBERO-Object), x away from the robot.",
+        "# Field reference: docs/workcells.md (LIBERO workcells). `twoterm workcells show FILE` checks it.",
+        "",
+        f"name = {_str(name or spec.name)}",
+        f"description = {_str(spec.description or spec.name)}",
+        f"condition = {_str(spec.condition)}",
+        "# The task instruction handed to the policy (default: the LIBERO task's own language).",
+        f"instruction = {_str(spec.instruction)}",
+        f"policy = {_str(spec.policy)}",
+        f"# Episode length cap, control steps at 20 Hz (1-{LIMITS['max_steps']}).",
+        f"max_steps = {spec.max_steps}",
+        "",
+        "[libero]",
+        "# The suite, the task (its name, or its index in LIBERO's default order) and the init state every episode starts from.",
+        f"suite = {_str(lib.suite)}",
+        f"task = {_str(lib.task)}",
+        f"init_state = {lib.init_state}",
+        "# Distractors the modules replace (taken out of the scene), by their LIBERO object names.",
+        "replaces = [" + ", ".join(_str(r) for r in lib.replaces) + "]",
+    ]
+
+
 def template(spec: WorkcellSpec, name: str | None = None) -> str:
     """Return ``spec`` as a commented TOML workcell file (named ``name`` if given)."""
     hx, hy = (h * 1000 for h in BENCH_HALF_M)
@@ -63,6 +91,8 @@ def template(spec: WorkcellSpec, name: str | None = None) -> str:
         f"# Uniform jitter of the start per episode ([0, {LIMITS['pick_jitter_mm']:g}]).",
         f"pick_jitter_mm = {_num(mm(spec.pick_jitter_m))}",
     ]
+    if spec.libero is not None:
+        lines = _libero_head(spec, name)
     for m in spec.modules:
         lines += [
             "",
