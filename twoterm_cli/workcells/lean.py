@@ -26,9 +26,9 @@ LIBERO's environments (:mod:`.libero_scene`) are robosuite environments with
 this same Panda, OSC_POSE and gripper configuration (robosuite's default
 Panda controller, ``control_freq`` 20, ``lite_physics``), so the stepper
 applies to them unchanged: their ``env.step`` adds per-step bookkeeping of
-its own (``_post_process``, which only tasks with tracked object states
-such as a stove's flame use; those raise :class:`LeanUnsupported`) and the
-observables of every object in the scene, none of which moves the physics.
+its own (``_post_process``, which the stepper calls as well: a stove's
+burner drawn or not, from its knob's joint) and the observables of every
+object in the scene, none of which moves the physics.
 """
 
 from __future__ import annotations
@@ -291,12 +291,12 @@ class LeanStepper:
             raise LeanUnsupported(f"one arm with a gripper supported, got parts {list(parts)}")
         arm, grip = parts[arm_name], parts[grip_name]
         self._check(arm, grip, robot.gripper[arm_name])
-        if getattr(env, "tracking_object_states_change", None):
-            # LIBERO's env.step ends with _post_process, which updates the state of objects
-            # whose looks follow their joints (a stove's flame, a light); the lean step does
-            # not, and the restore in Workcell.restoring would not capture that state.
-            names = ", ".join(type(s).__name__ for s in env.tracking_object_states_change)
-            raise LeanUnsupported(f"lean path does not update LIBERO's tracked object states ({names})")
+        # LIBERO's env.step ends with _post_process: each tracked object (the stove of the
+        # kitchen scenes, LIBERO's one such object) recomputes from its joint whether its
+        # burner site is drawn. It reads qpos and writes only that drawing flag, which
+        # nothing in physics, success or a state-only observation reads; the lean step
+        # calls it too, so the environment's Python state is env.step's as well.
+        self._post_process = env._post_process if getattr(env, "tracking_object_states_change", None) else None
         self.n_substeps = int(env.control_timestep / env.model_timestep)  # as env.step counts them
         self.action_dim = int(robot.action_dim)
         self.eef_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, arm.ref_name)
@@ -467,6 +467,8 @@ class LeanStepper:
         env = self.env
         env.timestep += 1
         env.cur_time += env.control_timestep
+        if self._post_process is not None:
+            self._post_process()
 
     def _cached_substep(self, action: np.ndarray, policy_step: bool) -> None:
         c, d = self._cached, self.data
