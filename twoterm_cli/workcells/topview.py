@@ -34,6 +34,10 @@ def _libero_objects(ax, spec: WorkcellSpec) -> None:
             continue
         a = 1 + ls.ROBOT_NQ + 7 * k
         x, y = state[a] * 1000, state[a + 1] * 1000
+        if name in lib.replaces:  # taken out of the scene: drawn where it would have stood
+            ax.plot(x, y, "x", color="0.55", ms=6, zorder=3)
+            ax.annotate(f"{name} (replaced by a module)", (x, y), (x + 12, y - 18), fontsize=6, color="0.45")
+            continue
         ax.plot(x, y, "s", color="#a08060", ms=6, zorder=3)
         ax.annotate(name, (x, y), (x + 12, y - 18), fontsize=6, color="#705030")
     ax.annotate(f"payload: {facts.payload}", (spec.pick_m[0] * 1000, spec.pick_m[1] * 1000),
