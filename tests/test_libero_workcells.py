@@ -45,7 +45,10 @@ def _module_in_model(wc: Workcell) -> None:
             g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"twoterm_module{i}_{part}")
             assert g >= 0 and m.geom_bodyid[g] == b
             assert m.geom_contype[g] and m.geom_conaffinity[g]  # collides
-            assert m.geom_group[g] == 0 and m.geom_rgba[g][3] == 1  # drawn by the cameras
+            # Drawn by robosuite's cameras, which show geom group 1 only: a visual twin in the same place.
+            v = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"twoterm_module{i}_{part}_visual")
+            assert v >= 0 and m.geom_group[v] == 1 and not m.geom_contype[v] and m.geom_rgba[v][3] == 1
+            assert np.array_equal(m.geom_pos[v], m.geom_pos[g]) and np.array_equal(m.geom_size[v], m.geom_size[g])
         # Where the spec says: the busbar centres at the derived positions, tops at the height above the surface.
         d = wc.sim.data._data
         top = wc.env.surface_top()
@@ -90,6 +93,25 @@ def test_every_libero_workcell_loads_and_its_modules_stand_free(name):
         touching = [i for i in range(d.ncon) if (m.geom_bodyid[d.contact[i].geom1] in mods)
                     != (m.geom_bodyid[d.contact[i].geom2] in mods)]
         assert not touching
+    finally:
+        wc.close()
+
+
+@pytest.mark.slow
+def test_the_module_is_in_the_camera_image():
+    wc = Workcell(load("libero_frontier_bench"), camera=True)
+    try:
+        obs = wc.reset(0, episode_rng(0, LAYOUT_STREAM))
+        m = wc.sim.model._model
+        shown = wc.sim.render(camera_name="agentview", width=256, height=256)[::-1]
+        assert np.array_equal(shown, obs.image)  # the policy's observation is this render
+        ids = [g for g in range(m.ngeom) if m.geom_bodyid[g] in set(wc.env.module_bodies)]
+        rgba = m.geom_rgba[ids].copy()
+        m.geom_rgba[ids, 3] = 0.0
+        hidden = wc.sim.render(camera_name="agentview", width=256, height=256)[::-1]
+        m.geom_rgba[ids] = rgba
+        changed = (np.abs(shown.astype(int) - hidden.astype(int)).sum(-1) > 30).sum()
+        assert changed > 300  # the module covers part of the agentview image
     finally:
         wc.close()
 

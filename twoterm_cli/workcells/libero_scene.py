@@ -298,7 +298,7 @@ class LiberoModulesMixin:
 
         top = self.surface_top()
         for i, m in enumerate(self.twoterm_modules):
-            self.model.worldbody.append(module_body(i, m, top))
+            self.model.worldbody.append(_with_visual_twins(module_body(i, m, top)))
         lib = getattr(self.spec, "libero", None)
         for name in (lib.replaces if lib is not None else ()):
             # Weightless (gravity compensated, set before compilation so MuJoCo applies it), so it rests where parked.
@@ -430,6 +430,25 @@ class LiberoModulesMixin:
         self.sim.model.body_pos[b] = [x + center_m[0], y + center_m[1], z]
         r = math.radians(yaw_deg)
         self.sim.model.body_quat[b] = [math.cos(r / 2), 0, 0, math.sin(r / 2)]
+
+
+def _with_visual_twins(body):
+    """Return a module body whose colliding geoms each have a non-colliding twin in geom group 1.
+
+    robosuite's cameras draw geom group 1 (visual) and hide group 0
+    (collision, ``render_collision_mesh=False``), as LIBERO's own objects are
+    built: a collision geom and a visual one. Without twins the module would
+    collide but be invisible to an image policy.
+    """
+    import copy
+
+    for g in list(body):
+        if g.tag == "geom" and g.get("contype") != "0":
+            twin = copy.deepcopy(g)
+            twin.set("name", g.get("name") + "_visual")
+            twin.attrib.update({"group": "1", "contype": "0", "conaffinity": "0", "mass": "0"})
+            body.append(twin)
+    return body
 
 
 def _collision_geoms(m, body: int) -> list[int]:
