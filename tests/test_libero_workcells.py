@@ -70,7 +70,7 @@ def test_frontier_bench_loads_with_its_module_in_the_model(frontier):
     _module_in_model(wc)
     assert wc.spec.payload == "bbq_sauce_1" and wc.spec.libero.suite == "libero_object"
     # The payload starts where the init state puts it, the goal is the basket.
-    assert obs.payload_pos[:2] == pytest.approx(wc.spec.pick_m, abs=1e-6)
+    assert obs.payload_pos[:2] == pytest.approx(wc.spec.pick_m, abs=2e-3)  # its geometric centre
     assert obs.place_pos[:2] == pytest.approx(wc.spec.place_m, abs=1e-3)
     # The distractor the module replaces is out of the scene; the others are where the init state has them.
     e = wc.env
@@ -149,12 +149,13 @@ def test_clearance_to_a_terminal_equals_mj_geom_distance_on_the_named_geoms(fron
     top = e.surface_top()
     rng = np.random.default_rng(11)
     checked = 0
+    below = wc.sim.data.xpos[e.payload_body][2] - (e.payload_pos()[2] - e.payload_bottom_offset())  # origin above bottom
     for _ in range(12):
         # The bottle held upright between and above the busbars, at random offsets and yaws.
         yaw = rng.uniform(-math.pi, math.pi)
         d.qpos[qa:qa + 7] = [top[0] + mod.center_m[0] + rng.uniform(-0.05, 0.05),
                              top[1] + mod.center_m[1] + rng.uniform(-0.05, 0.05),
-                             top[2] + mod.height_m + e.payload_bottom_offset() + rng.uniform(0.002, 0.05),
+                             top[2] + mod.height_m + below + rng.uniform(0.002, 0.05),
                              math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)]
         mujoco.mj_forward(m, d)
         wc.geometry.sync()

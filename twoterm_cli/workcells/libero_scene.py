@@ -382,7 +382,16 @@ class LiberoModulesMixin:
             d.qvel[va:va + 6] = 0.0
 
     def payload_pos(self) -> np.ndarray:
-        return np.array(self.sim.data.xpos[self.payload_body])
+        """Return the centre of the payload's collision geometry (world, m), as the home-built payloads report.
+
+        A LIBERO object's body origin is wherever its model puts it (the bbq
+        sauce's is at its bottom); the centre of its collision geometry's
+        box in the body frame is what the policy and the records read.
+        """
+        if self._centre is None:
+            self._measure_payload()
+        d = self.sim.data
+        return np.array(d.xpos[self.payload_body]) + d.xmat[self.payload_body].reshape(3, 3) @ self._centre
 
     def payload_quat(self) -> np.ndarray:
         from robosuite.utils.transform_utils import convert_quat
@@ -391,28 +400,40 @@ class LiberoModulesMixin:
 
     def _measure_payload(self) -> None:
         # The collision geometry in the payload body's frame, from the live poses
-        # (a LIBERO object's geoms sit in child bodies of its root body).
+        # (a LIBERO object's geoms sit in child bodies of its root body), once per
+        # built model: the objects start upright, so body z is world z.
         from .robosuite_env import _geom_points
 
         m, d = self.sim.model._model, self.sim.data._data
         ref, origin = d.xmat[self.payload_body].reshape(3, 3), d.xpos[self.payload_body]
-        pts = np.concatenate([(d.geom_xpos[g] + _geom_points(m, int(g)) @ d.geom_xmat[g].reshape(3, 3).T - origin) @ ref
-                              for g in self.payload_geoms])
+        per = [(d.geom_xpos[g] + _geom_points(m, int(g)) @ d.geom_xmat[g].reshape(3, 3).T - origin) @ ref
+               for g in self.payload_geoms]
+        pts = np.concatenate(per)
         lo, hi = pts.min(axis=0), pts.max(axis=0)
-        self._half_height = float(-lo[2])
         self._centre = 0.5 * (lo + hi)
+        self._half_height = float(0.5 * (hi[2] - lo[2]))
+        # An open-topped payload (LIBERO-Spatial's bowl): nothing stands at its centre within
+        # HOLLOW_M of its top, so fingers closing there hold nothing. It is held at its rim,
+        # as the home-built bowl: on the +y wall (the fingers close along y), RIM_BELOW_M below the top.
+        cx, cy = self._centre[:2]
+        column = [q[:, 2].max() for q in per
+                  if q[:, 0].min() <= cx <= q[:, 0].max() and q[:, 1].min() <= cy <= q[:, 1].max()]
+        self.hollow = not column or hi[2] - max(column) > HOLLOW_M
+        self._grasp = np.zeros(3)
+        if self.hollow:
+            self._grasp = np.array([0.0, hi[1] - RIM_INSET_M - cy, hi[2] - RIM_BELOW_M - self._centre[2]])
 
     def payload_bottom_offset(self) -> float:
-        """Return how far the payload's lowest collision point lies below its body origin (metres)."""
+        """Return the payload's half-height: centre minus bottom (metres)."""
         if self._half_height is None:
             self._measure_payload()
         return self._half_height
 
     def grasp_offset(self) -> np.ndarray:
-        """Return the centre of the payload's collision geometry from its body origin (where to close the fingers)."""
+        """Return where to close the fingers, from the payload's centre: the centre, or a rim point if open-topped."""
         if self._centre is None:
             self._measure_payload()
-        return np.array(self._centre)
+        return np.array(self._grasp)
 
     def place_target(self) -> np.ndarray:
         """Return the goal object's live position on the surface (the basket, the plate): where the payload goes."""
@@ -500,6 +521,9 @@ SCENE_KINDS = {
 }
 #: Where a replaced distractor is parked (world x, y and z, metres): far above the scene.
 PARK_XY, PARK_Z = (0.0, 0.0), 6.0
+#: An open-topped payload: its geometry at the centre ends this far below its top (m);
+#: it is grasped on its rim, RIM_INSET_M inside its outer wall and RIM_BELOW_M below its top.
+HOLLOW_M, RIM_INSET_M, RIM_BELOW_M = 0.020, 0.002, 0.012
 #: The Panda's qpos entries before the first object's free joint (7 arm joints, 2 fingers).
 ROBOT_NQ = 9
 
