@@ -102,8 +102,8 @@ class LiberoSpec:
     replaces: tuple[str, ...] = ()  # distractors the modules replace: taken out of the scene (the paper's method)
 
     def facts(self):
-        """Return the scene's facts (:class:`~.libero_scene.SceneFacts`), read from LIBERO's files."""
-        from . import libero_scene as ls
+        """Return the scene's facts (:class:`~.libero_tasks.SceneFacts`), read from LIBERO's files."""
+        from . import libero_tasks as ls
 
         return ls.scene_facts(ls.resolve_task(self.suite, self.task), self.init_state)
 
@@ -352,7 +352,7 @@ LIBERO_PLACE_RADIUS_M = 0.05
 
 def _parse_libero(data: dict, source: str) -> WorkcellSpec:
     """Return the validated spec of a workcell on a LIBERO task's scene (a ``[libero]`` table)."""
-    from . import libero_scene as ls
+    from . import libero_tasks as ls
 
     c = _Checker(source)
     if c.keys(data, "", _LIBERO_TOP, _LIBERO_TOP_REQUIRED):

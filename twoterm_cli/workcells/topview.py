@@ -24,7 +24,7 @@ def _rect(ax, cx, cy, along, across, yaw_deg, **kw):
 
 def _libero_objects(ax, spec: WorkcellSpec) -> None:
     # The LIBERO scene's other movable objects where the init state puts them (read from its files).
-    from . import libero_scene as ls
+    from . import libero_tasks as ls
 
     lib = spec.libero
     task = ls.resolve_task(lib.suite, lib.task)
