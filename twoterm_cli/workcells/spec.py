@@ -408,14 +408,7 @@ def _parse_libero(data: dict, source: str) -> WorkcellSpec:
                              tuple(replaces))
     instruction = c.field(c.text, g("instruction"), "instruction") if "instruction" in data else (
         task.language if task is not None else None)
-    modules: list[ModuleSpec] = []
-    mods = g("module")
-    if "module" in data:
-        if not isinstance(mods, list) or not mods:
-            c.fail("module", "must be one or more [[module]] tables")
-        else:
-            modules = _modules(c, mods)
-    layout = _layout(c, data["layout"]) if "layout" in data else None
+    modules, layout = _modules_and_layout(c, data)
     if c.problems:
         raise WorkcellError(_summary(source, c.problems))
     return WorkcellSpec(
@@ -434,6 +427,18 @@ def _max_steps(c: _Checker, data: dict) -> int | None:
         c.fail("max_steps", f"must be an integer in 1..{LIMITS['max_steps']}, got {ms!r}")
         return None
     return ms
+
+
+def _modules_and_layout(c: _Checker, data: dict) -> tuple[list[ModuleSpec], LayoutSpec | None]:
+    """Return the file's valid modules and its [layout] (problems recorded)."""
+    modules: list[ModuleSpec] = []
+    if "module" in data:
+        mods = data["module"]
+        if not isinstance(mods, list) or not mods:
+            c.fail("module", "must be one or more [[module]] tables")
+        else:
+            modules = _modules(c, mods)
+    return modules, (_layout(c, data["layout"]) if "layout" in data else None)
 
 
 def _modules(c: _Checker, mods: list) -> list[ModuleSpec]:
@@ -492,14 +497,7 @@ def parse(data: dict, source: str) -> WorkcellSpec:
         for xy, where in ((pick, "task.pick_mm"), (place, "task.place_mm")):
             if xy is not None and not c.place_check((xy[0] / 1000, xy[1] / 1000), where):
                 pick, place = (None, place) if where == "task.pick_mm" else (pick, None)
-    modules: list[ModuleSpec] = []
-    mods = g("module")
-    if "module" in data:
-        if not isinstance(mods, list) or not mods:
-            c.fail("module", "must be one or more [[module]] tables")
-        else:
-            modules = _modules(c, mods)
-    layout = _layout(c, data["layout"]) if "layout" in data else None
+    modules, layout = _modules_and_layout(c, data)
     if c.problems:
         raise WorkcellError(_summary(source, c.problems))
     return WorkcellSpec(
