@@ -334,6 +334,7 @@ class LeanStepper:
         self._goal = np.zeros(12)
         #: Whether substeps after the first run in one compiled loop (same results; False: all in Python).
         self.compiled = _substeps is not None
+        self._dt = float(env.model_timestep)
         self._set_state_from(arm, grip, robot.gripper[arm_name])
 
     @staticmethod
@@ -368,6 +369,34 @@ class LeanStepper:
             raise LeanUnsupported("lean path does not implement: " + "; ".join(problems))
 
     # -- state --------------------------------------------------------------------------------
+    def _observable_clock(self) -> dict:
+        """Return robosuite's sampling state of the proprioceptive observables and the values they last sampled.
+
+        robosuite samples an observable at the first substep of each sampling
+        period (its ``Observable.update``: a counter advanced by the model
+        timestep, a sample once it is past the period's start, the period
+        reset once the counter reaches the sampling timestep). Where the
+        period starts depends on how many forced updates the reset made: the
+        home-built workcells' reset makes one and their observation is the
+        last substep's; LIBERO's ``set_init_state`` makes another, and its
+        observation is the 24th substep's of 25. The lean step keeps the same
+        counter (the same float additions) and samples the same values at the
+        same substep, so a closed-loop policy sees what it sees under env.step.
+        """
+        from robosuite.utils.observables import NO_CORRUPTION, NO_DELAY, NO_FILTER
+
+        names = (f"{self._prefix}eef_pos", f"{self._prefix}eef_quat", f"{self._prefix}gripper_qpos")
+        obs = [self.env._observables.get(n) for n in names]
+        if any(o is None for o in obs):
+            raise LeanUnsupported(f"the environment lacks the observables {', '.join(names)}")
+        clocks = {(o._time_since_last_sample, o._sampled, o._sampling_timestep) for o in obs}
+        if len(clocks) != 1 or any(not o._enabled or o._delayer is not NO_DELAY or o._corrupter is not NO_CORRUPTION
+                                   or o._filter is not NO_FILTER or o._current_delay != 0 for o in obs):
+            raise LeanUnsupported("proprioceptive observables sampled out of phase, delayed, corrupted or filtered")
+        (t, sampled, period), = clocks
+        return {"t": float(t), "sampled": bool(sampled), "period": float(period),
+                "seen": {n: np.array(o._current_observed_value, dtype=float) for n, o in zip(names, obs)}}
+
     def _set_state_from(self, arm, grip, gripper) -> None:
         state = {
             "goal_pos": np.array(arm.goal_pos, dtype=float),
@@ -376,6 +405,7 @@ class LeanStepper:
             "gripper_action": np.array(gripper.current_action, dtype=float),
             "gripper_goal": np.zeros(len(grip.qvel_index)) if grip.goal_qvel is None else np.array(grip.goal_qvel, dtype=float),
             "cached": None,
+            "observed": self._observable_clock(),
         }
         if not arm.new_update:
             # robosuite's controller refreshes its robot state (pose, Jacobian,
@@ -397,6 +427,7 @@ class LeanStepper:
             "goal_pos": self._goal[:3].copy(), "goal_ori": self._goal[3:].reshape(3, 3).copy(),
             "initial_joint": self._prm[2].copy(), "gripper_action": self._gripper_action.copy(),
             "gripper_goal": self._gripper_goal.copy(), "cached": cached,
+            "observed": {**self._observed, "seen": {k: v.copy() for k, v in self._observed["seen"].items()}},
         }
 
     def set_state(self, state: dict) -> None:
@@ -408,6 +439,8 @@ class LeanStepper:
         self._gripper_goal = np.array(state["gripper_goal"], dtype=float)
         c = state.get("cached")
         self._cached = None if c is None else {k: np.array(v) for k, v in c.items()}
+        o = state["observed"]
+        self._observed = {**o, "seen": {k: np.array(v, dtype=float) for k, v in o["seen"].items()}}
 
     # -- stepping -----------------------------------------------------------------------------
     def _set_goal(self, action: np.ndarray, ref_pos: np.ndarray, ref_mat: np.ndarray) -> None:
@@ -446,10 +479,12 @@ class LeanStepper:
         jacp, jacr = jac[:3], jac[3:]
         # MjData's arrays are fixed buffers: take the views once per step, not per substep.
         qpos, qvel, bias, qM, xpos, xmat, ctrl = d.qpos, d.qvel, d.qfrc_bias, d.qM, d.site_xpos, d.site_xmat, d.ctrl
-        eef = self.eef_site
+        eef, n = self.eef_site, self.n_substeps
+        sample = self._advance_observable_clock()
         # Substep 0 sets the goal (in Python, from its kinematics); the rest go to the
-        # compiled loop when there is one, with the same results.
-        last = 1 if self.compiled else self.n_substeps
+        # compiled loop when there is one, with the same results, split after the
+        # substep at which robosuite would sample the observables.
+        last = 1 if self.compiled else n
         for i in range(last):
             mujoco.mj_step1(m, d)
             if self._cached is not None:
@@ -461,14 +496,52 @@ class LeanStepper:
                 mujoco.mj_fullM(m, M, qM)
                 _osc_substep(M, jac, qpos, qvel, bias, xpos, xmat, ctrl, goal, prm, idx, sites, tau)
             mujoco.mj_step2(m, d)
-        if last < self.n_substeps:
-            _substeps(m._address, d._address, last, self.n_substeps, eef, jac, M, qM, qpos, qvel, bias, xpos, xmat, ctrl,
+            if i == sample:
+                self._sample()
+        if last < n:
+            cut = sample + 1 if last <= sample < n else n
+            _substeps(m._address, d._address, last, cut, eef, jac, M, qM, qpos, qvel, bias, xpos, xmat, ctrl,
                       goal, prm, idx, sites, tau)
+            if cut < n or sample == n - 1:
+                self._sample()
+            if cut < n:
+                _substeps(m._address, d._address, cut, n, eef, jac, M, qM, qpos, qvel, bias, xpos, xmat, ctrl,
+                          goal, prm, idx, sites, tau)
         env = self.env
         env.timestep += 1
         env.cur_time += env.control_timestep
         if self._post_process is not None:
             self._post_process()
+
+    def _advance_observable_clock(self) -> int:
+        """Advance robosuite's observable clock over one control step; return the substep it samples after (-1: none).
+
+        ``Observable.update`` per substep, in the same float arithmetic: add
+        the model timestep; sample if not yet sampled this period; once the
+        counter reaches the period, wrap it (``%=``) and start a new period.
+        """
+        o = self._observed
+        t, sampled, period, dt = o["t"], o["sampled"], o["period"], self._dt
+        at = -1
+        for i in range(self.n_substeps):
+            t += dt
+            if not sampled and period >= t:
+                at, sampled = i, True
+            if t >= period:
+                if not sampled:
+                    at = i  # robosuite samples at once (and warns that the rate is too low)
+                t %= period
+                sampled = False
+        o["t"], o["sampled"] = t, sampled
+        return at
+
+    def _sample(self) -> None:
+        # What robosuite's sensors read after this substep's mj_step2: the site position and
+        # the hand's quaternion from its mj_step1 kinematics, the finger joints integrated.
+        d, p, seen = self.data, self._prefix, self._observed["seen"]
+        seen[f"{p}eef_pos"] = np.array(d.site_xpos[self.eef_site])
+        seen[f"{p}eef_quat"] = np.array(d.xquat[self.eef_body])[[1, 2, 3, 0]]
+        seen[f"{p}gripper_qpos"] = np.array(d.qpos[self.gripper_qpos_index])
 
     def _cached_substep(self, action: np.ndarray, policy_step: bool) -> None:
         c, d = self._cached, self.data
@@ -485,16 +558,11 @@ class LeanStepper:
         """Return robosuite's proprioceptive observations after :meth:`step`, by their observable names.
 
         ``{prefix}eef_pos`` (3,) m, ``{prefix}eef_quat`` (4,) xyzw and
-        ``{prefix}gripper_qpos`` (2,) m. robosuite samples these at the control
-        rate on the last substep, after ``mj_step2``: the site position and the
-        hand body's quaternion from that substep's ``mj_step1`` kinematics, the
-        finger joints from the integrated ``qpos``, which is what the MjData
-        holds after :meth:`step` (and after ``env.reset()``), so they are read
-        from there.
+        ``{prefix}gripper_qpos`` (2,) m, as robosuite's observables hold
+        them: sampled at the substep its observable clock samples at
+        (:meth:`_observable_clock`), the site position and the hand body's
+        quaternion from that substep's ``mj_step1`` kinematics, the finger
+        joints as integrated by its ``mj_step2``. At build (after
+        ``env.reset()``) they are the values robosuite sampled at the reset.
         """
-        d, p = self.data, self._prefix
-        return {
-            f"{p}eef_pos": np.array(d.site_xpos[self.eef_site]),
-            f"{p}eef_quat": np.array(d.xquat[self.eef_body])[[1, 2, 3, 0]],
-            f"{p}gripper_qpos": np.array(d.qpos[self.gripper_qpos_index]),
-        }
+        return {k: v.copy() for k, v in self._observed["seen"].items()}
