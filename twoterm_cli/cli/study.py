@@ -26,7 +26,7 @@ def _minutes(seconds: float) -> str:
 
 @handles_errors
 @experiment_options(exclude=_FROM_PROTOCOL)
-def study(protocol: Annotated[str, typer.Argument(metavar="PROTOCOL", help="A protocol TOML file, or a built-in one: paper.")],
+def study(protocol: Annotated[str, typer.Argument(metavar="PROTOCOL", help="A protocol TOML file, or a built-in one: paper, paper-libero (the LIBERO workcells).")],
           episodes: Annotated[Optional[int], _opt("--episodes", "-n", metavar="N", show_default="each experiment's own",
                                                   help="Override every experiment's episode count (e.g. 32 for a quick look).")] = None,
           dry_run: Annotated[bool, _opt("--dry-run", help="Print the plan and a wall-time estimate; run nothing.")] = False,
