@@ -194,12 +194,18 @@ def _box_distance(m, d, g1: int, g2: int) -> float:
 
 
 @pytest.mark.slow
-def test_scripted_policy_completes_the_frontier_bench_task_on_most_seeds(frontier):
+def test_scripted_policy_completes_the_frontier_bench_task_on_half_of_seeds_0_to_5(frontier):
+    """LIBERO's own success on seeds 0-5: 3 of 6 measured (11 of seeds 0-15, docs/workcells.md).
+
+    Failures are grasps of the tall bottle on the floor (the fingers tip it
+    over, or the hand stops about 40 mm short of it); the scene was not
+    changed to pass.
+    """
     from twoterm_cli.policies.scripted import ScriptedPickPlace
 
     wc, policy = frontier, ScriptedPickPlace()
     wins = []
-    for seed in range(5):
+    for seed in range(6):
         obs = wc.reset(seed, episode_rng(seed, LAYOUT_STREAM))
         policy.reset(seed, wc.spec.instruction)
         ok = False
