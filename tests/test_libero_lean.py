@@ -17,6 +17,8 @@ from twoterm_cli.workcells.env import Workcell
 from twoterm_cli.workcells.lean import LeanStepper
 from twoterm_cli.workcells.spec import load
 
+from test_sharing import _same  # every recorded column equal, as the home-built sharing tests check
+
 W = "libero_frontier_bench"
 # Arms that reject on this bench within the cap (the scripted policy's tightest clearance there
 # is about 66 mm, so the margins are wide) and that part from one another at different steps.
@@ -31,8 +33,6 @@ ARMS = {
 #: As tests/test_lean.py: rounding differences (the kernel's Cholesky inverse against robosuite's
 #: LU and pinv) grow through contacts, here to about 1e-8 by the grasp.
 TOL = 1e-6
-FIELDS = ("payload_pos", "true_clearance", "seen_clearance", "rejected", "fallback", "slack", "contact", "cmd", "exec",
-          "held", "no_direction")
 
 
 @pytest.fixture(scope="module")
@@ -101,19 +101,6 @@ def test_lean_episode_scores_like_libero_env_step(cells):
     for allowance in (0.010, 0.020):
         assert r.hazard(allowance) == q.hazard(allowance)
     assert abs(r.tightest_clearance_m - q.tightest_clearance_m) < 1e-3
-
-
-def _same(a, b, where):
-    assert a.status == b.status and a.success == b.success and a.steps == b.steps, where
-    for f in FIELDS:
-        x, y = getattr(a, f), getattr(b, f)
-        if x is None or y is None:
-            assert x is None and y is None, (where, f)
-        elif x.dtype == object:
-            assert list(x) == list(y), (where, f)
-        else:
-            np.testing.assert_array_equal(x, y, err_msg=f"{where} {f}")
-    assert (a.forecast_err_median_m, a.forecast_err_p90_m) == (b.forecast_err_median_m, b.forecast_err_p90_m), where
 
 
 @pytest.mark.slow
