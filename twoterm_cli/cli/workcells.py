@@ -24,7 +24,11 @@ def list_workcells(ctx: typer.Context) -> None:
         return
     t = Table("name", "condition", "payload", "policy", "description")
     for name in wspec.builtin_names():
-        s = wspec.load(name)
+        try:
+            s = wspec.load(name)
+        except wspec.WorkcellError as exc:  # a LIBERO workcell without the libero extra installed
+            t.add_row(Text(name), Text("-"), Text("-"), Text("-"), Text(str(exc).split(": ", 1)[-1]))
+            continue
         label = f"{name} (default)" if name == wspec.DEFAULT_WORKCELL else name
         t.add_row(*(Text(str(v)) for v in (label, s.condition, s.payload, s.policy, s.description)))
     out.print(t)
