@@ -302,3 +302,18 @@ def test_init_state_reader_matches_what_libero_loads():
     t = ls.resolve_task("libero_spatial", 1)
     want = torch.load(t.init_file, weights_only=False)
     assert np.array_equal(np.asarray(want, dtype=float), t.init_states())
+
+
+def test_builtin_libero_workcells_are_their_derivation():
+    """Every built-in LIBERO workcell file is what benchmarks/libero_workcells.py derives from its scene."""
+    import importlib.util
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    spec = importlib.util.spec_from_file_location("libero_workcells", root / "benchmarks" / "libero_workcells.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    derived = mod.workcells()
+    assert sorted(derived) == sorted(LIBERO)
+    for name, text in derived.items():
+        assert (root / "workcells" / f"{name}.toml").read_text() == text, name
