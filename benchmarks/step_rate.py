@@ -96,7 +96,7 @@ def main() -> None:
     LeanStepper(wc.env).step(np.zeros(7))  # compile (or load) the lean kernels
     rates = _raw_rates(wc, episodes, args.rounds)
     (raw, raw_cpu), (lean, lean_cpu) = rates["robosuite"], rates["lean"]
-    print(f"workcell {args.workcell}: {type(wc.env).__module__}.{type(wc.env).__name__}")
+    print(f"workcell {args.workcell}: {type(wc.env).__name__}")
     print(f"raw robosuite env.step:        {raw:7.1f} steps/s ({total * args.rounds} steps, alternating with lean); "
           f"{raw_cpu:.1f} per CPU second")
     print(f"raw lean step:                 {lean:7.1f} steps/s ({total * args.rounds} steps)  {lean / raw:.2f}x robosuite "
