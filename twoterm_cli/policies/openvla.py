@@ -22,7 +22,6 @@ gives the suite (:meth:`OpenVLAPolicy.bind`).
 
 from __future__ import annotations
 
-import math
 import warnings
 from pathlib import Path
 
