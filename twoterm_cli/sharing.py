@@ -22,8 +22,11 @@ How a branch gets the state at step k (everything that decides the future):
 
 - **Restore, in process** (the lean backend, the default). Everything a lean
   control step reads or writes is the MjData, the lean controller's goal and
-  gripper state, and two step counters; with the policy's state (its phase,
-  random generator) that is the whole future. :meth:`Workcell.restoring`
+  gripper state (with robosuite's observable sampling clock and the values
+  it last sampled), and two step counters; with the policy's state (its
+  phase, random generator) that is the whole future, in the home-built and
+  the LIBERO workcells alike (LIBERO's per-step ``_post_process`` only
+  redraws a stove's burner from its joint). :meth:`Workcell.restoring`
   copies all of it aside (``mj_copyData``: the derived kinematics, contacts
   and constraint arrays too, not only the integration state), the branch
   runs, and the copy is put back. That costs well under a millisecond,
