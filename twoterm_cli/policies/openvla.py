@@ -237,6 +237,13 @@ class OpenVLAPolicy:
         model = auto.from_pretrained(str(p), torch_dtype=dtype, trust_remote_code=True, local_files_only=True,
                                      low_cpu_mem_usage=True).to(dev)
         model.eval()
+        stats = p / "dataset_statistics.json"
+        if stats.is_file():
+            # As openvla's get_vla: a finetuned checkpoint's own action statistics (its
+            # unnorm keys, e.g. libero_object) replace those of the config.
+            import json
+
+            model.norm_stats = json.loads(stats.read_text(encoding="utf-8"))
         return cls(model, processor, unnorm_key, instruction, center_crop, dev, dtype)
 
     def reset(self, seed: int, instruction: str) -> None:
