@@ -142,6 +142,11 @@ def test_loader_refusals(tmp_path):
     with pytest.raises(PolicyError, match="--trust-remote-code"):
         check_openvla(str(empty))
     assert check_openvla(str(empty), trust_remote_code=True) == empty
+    # An explicit unnorm key the checkpoint has no statistics for is refused before loading it.
+    (empty / "dataset_statistics.json").write_text(json.dumps({"libero_object": {"action": {}}}))
+    assert check_openvla(str(empty), trust_remote_code=True, unnorm_key="libero_object") == empty
+    with pytest.raises(PolicyError, match="no action statistics for unnorm key 'libero_spatial'.*libero_object"):
+        check_openvla(str(empty), trust_remote_code=True, unnorm_key="libero_spatial")
 
 
 def test_missing_extra(monkeypatch, tmp_path):

@@ -149,12 +149,34 @@ def _import_torch():
     return torch, transformers
 
 
-def check_openvla(path: str, trust_remote_code: bool = False, **_options) -> Path:
+def checkpoint_unnorm_keys(p: Path) -> set[str] | None:
+    """Return the unnorm keys a checkpoint folder has action statistics for, or None if it names none.
+
+    Where openvla's ``get_vla`` finds them: ``dataset_statistics.json`` when
+    present, else the config's ``norm_stats``.
+    """
+    import json
+
+    for name, pick in (("dataset_statistics.json", lambda d: d), ("config.json", lambda d: d.get("norm_stats"))):
+        f = p / name
+        if f.is_file():
+            try:
+                stats = pick(json.loads(f.read_text(encoding="utf-8")))
+            except (OSError, ValueError, AttributeError):
+                continue
+            if isinstance(stats, dict) and stats:
+                return set(stats)
+    return None
+
+
+def check_openvla(path: str, trust_remote_code: bool = False, unnorm_key: str | None = None, **_options) -> Path:
     """Return the checkpoint folder if it can be loaded; raise PolicyError saying why not.
 
     Checked before any episode starts: the extra is installed, the path is a
-    folder holding a model (config.json and weights), and remote code is
-    allowed (OpenVLA checkpoints carry their model code; loading runs it).
+    folder holding a model (config.json and weights), remote code is allowed
+    (OpenVLA checkpoints carry their model code; loading runs it), and a
+    given ``unnorm_key`` is one the checkpoint has statistics for (a LIBERO
+    workcell's default key is checked when an episode binds the policy).
     """
     _import_torch()
     p = Path(path).expanduser()
@@ -169,6 +191,9 @@ def check_openvla(path: str, trust_remote_code: bool = False, **_options) -> Pat
             "refusing to load an OpenVLA checkpoint without --trust-remote-code: the checkpoint ships its own "
             "model code and loading it runs that code; pass --trust-remote-code if you trust its source"
         )
+    keys = checkpoint_unnorm_keys(p)
+    if unnorm_key is not None and keys is not None and unnorm_key not in keys:
+        raise PolicyError(f"{p} has no action statistics for unnorm key {unnorm_key!r} (it has {', '.join(sorted(keys))})")
     return p
 
 
