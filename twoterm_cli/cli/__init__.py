@@ -53,6 +53,8 @@ def _root(
     db: DbOption = None,
     quiet: QuietOption = False,
     version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True, metavar="", help="Print the version and exit.")] = False,
+    debug: Annotated[bool, typer.Option("--debug", metavar="",
+                                        help="On an unexpected error (a bug in twoterm), print its traceback too (as TWOTERM_DEBUG=1 does).")] = False,
 ) -> None:
     """twoterm: experiments on predicate, margin and fallback of a runtime filter.
 
@@ -62,8 +64,13 @@ def _root(
     """
     ctx.obj = AppOptions(db=db, quiet=quiet)
     APP.set(ctx.obj)
+    from .helptext import DEBUG
+
+    DEBUG["on"] = debug
 
 
 def main() -> None:
-    """Run the twoterm command line."""
-    app()
+    """Run the twoterm command line: every ending is an exit status and at most one line on stderr (cli/helptext.py)."""
+    from .helptext import run
+
+    run(app)
