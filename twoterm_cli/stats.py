@@ -165,34 +165,110 @@ def min_detectable_difference(n: int, p_discordant: float | None = None, power: 
     return hi
 
 
+def normal_sample_size(p_discordant: float, difference: float, power: float = 0.8, alpha: float = 0.05) -> float:
+    """Return Connor's (1987) normal approximation to the matched pairs McNemar's test needs (a float; may be inf).
+
+    n = (z_{alpha/2} sqrt(p_d) + z_power sqrt(p_d - D^2))^2 / D^2, computed as
+    the square of a ratio so that D^2 never underflows; a closed form, so it
+    answers at once for any input. The exact test is a little more
+    conservative: its first n reaching the power lies near, usually above.
+    """
+    import math
+
+    from scipy.stats import norm
+
+    d = _check_power_args(p_discordant, difference, alpha)
+    if not 0 < power < 1:
+        raise ValueError(f"power must lie in (0, 1), got {power!r}")
+    if d == 0 or p_discordant == 0:
+        return math.inf
+    za, zb = float(norm.isf(alpha / 2)), float(norm.ppf(power))
+    root = (za * math.sqrt(p_discordant) + zb * math.sqrt(max(p_discordant - d * d, 0.0))) / d
+    if root <= 0:
+        return 1.0
+    try:
+        return max(1.0, root * root)
+    except OverflowError:
+        return math.inf
+
+
 def matched_episodes_needed(p_discordant: float, difference: float, power: float = 0.8, alpha: float = 0.05,
                             n_max: int = 1_000_000) -> int | None:
     """Return the smallest number of matched pairs at which McNemar's exact test reaches ``power`` (None past ``n_max``).
 
     The exact test's power saws up and down with n (the discrete rejection
-    region); this is the first n that reaches the target.
+    region); this is the first n that reaches the target. It walks n = 1, 2,
+    ... carrying the distribution of the discordant count from one n to the
+    next (Bin(n+1, p) = Bin(n, p) + Bernoulli(p)), over the part of it that
+    holds all but 1e-18 of the mass: the cost grows as n^1.5, so callers that
+    must answer at once bound ``n_max`` (:func:`sample_size` does).
     """
-    import math
-
     import numpy as np
-    from scipy.stats import binom
 
     d = _check_power_args(p_discordant, difference, alpha)
     if not 0 < power < 1:
         raise ValueError(f"power must lie in (0, 1), got {power!r}")
     if d == 0 or p_discordant == 0:
         return None
-    q = (p_discordant + d) / (2 * p_discordant)
+    p = float(p_discordant)
+    q = (p + d) / (2 * p)
     kmax = 64
     g = _reject_given_k(kmax, q, alpha)
-    for n in range(1, n_max + 1):
-        # Only the bulk of Binomial(n, p_d) matters: +-12 standard deviations.
-        sd = math.sqrt(n * p_discordant * (1 - p_discordant))
-        k_lo, k_hi = max(0, int(n * p_discordant - 12 * sd) - 1), min(n, int(n * p_discordant + 12 * sd) + 2)
-        if k_hi > kmax:
-            kmax = max(2 * kmax, k_hi)
+    pmf, lo = np.array([1.0]), 0  # P(K = lo + i) for n = 0
+    tiny = 1e-18
+    for n in range(1, int(n_max) + 1):
+        nxt = np.empty(len(pmf) + 1)
+        nxt[:-1] = pmf * (1 - p)
+        nxt[-1] = 0.0
+        nxt[1:] += pmf * p
+        # Drop the tails that hold less than 1e-18 each (the power is a sum of probabilities <= 1).
+        keep = np.flatnonzero(nxt > tiny)
+        a, b = int(keep[0]), int(keep[-1]) + 1
+        pmf, lo = nxt[a:b], lo + a
+        hi = lo + len(pmf)
+        if hi > kmax:
+            kmax = max(2 * kmax, hi)
             g = _reject_given_k(kmax, q, alpha)
-        k = np.arange(k_lo, k_hi + 1)
-        if float(np.sum(binom.pmf(k, n, p_discordant) * g[k])) >= power:
+        got = float(pmf @ g[lo:hi])
+        # The walk's sum agrees with mcnemar_power to ~1e-12; decide a near tie by the direct sum.
+        if got >= power - 1e-9 and (got >= power + 1e-9 or mcnemar_power(n, p, d, alpha) >= power):
             return n
     return None
+
+
+#: The largest normal-approximation n at which :func:`sample_size` searches the exact test's first n (a fraction of a
+#: second); above it the answer is the normal approximation, said so.
+EXACT_SCAN_MAX = 5_000
+#: Above this many matched pairs :func:`sample_size` says "more than" instead of a number no study could run.
+SAMPLE_SIZE_CAP = 10**12
+
+
+@dataclass(frozen=True)
+class SampleSize:
+    """How many matched pairs a McNemar comparison needs: the exact test's first n, or the normal approximation."""
+
+    #: The exact test's first n reaching the power, or the approximation rounded up; None above :data:`SAMPLE_SIZE_CAP`.
+    n: int | None
+    #: Whether ``n`` is the exact test's (else the normal approximation's).
+    exact: bool
+    #: Connor's normal approximation (a float; inf when it overflows).
+    approximate: float
+
+
+def sample_size(p_discordant: float, difference: float, power: float = 0.8, alpha: float = 0.05) -> SampleSize:
+    """Return the matched pairs needed, in bounded time for any valid input.
+
+    The normal approximation brackets n first (a closed form); when it is at
+    most :data:`EXACT_SCAN_MAX` the exact test's first n is searched (up to
+    three times the approximation), else the approximation is the answer.
+    """
+    import math
+
+    approx = normal_sample_size(p_discordant, difference, power, alpha)
+    if approx <= EXACT_SCAN_MAX:
+        n = matched_episodes_needed(p_discordant, difference, power, alpha, n_max=int(3 * approx) + 200)
+        if n is not None:
+            return SampleSize(n, True, approx)
+    if approx > SAMPLE_SIZE_CAP:
+        return SampleSize(None, False, approx)
+    return SampleSize(int(math.ceil(approx)), False, approx)

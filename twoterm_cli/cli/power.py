@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from ..errors import InputError
-from ..stats import matched_episodes_needed, mcnemar_power
+from ..stats import EXACT_SCAN_MAX, SAMPLE_SIZE_CAP, mcnemar_power, sample_size
 from .common import handles_errors, say
 
 
@@ -31,6 +31,9 @@ def power(
 
     Exact binomial power: of n matched episodes, Binomial(n, X) differ, and
     of those each goes the second arm's way with probability (X + D) / 2X.
+    The normal approximation brackets n first; where it is at most 5000 the
+    exact test's first n is given, above that the approximation (said so),
+    and above 10^12 "more than" that. Any input answers at once.
     """
     _rate(p_discordant, "--p-discordant", low_open=True)
     _rate(difference, "--difference", low_open=True)
@@ -39,11 +42,17 @@ def power(
     if not 0 < target < 1:
         raise InputError(f"--power must lie in (0, 1), got {target:g}")
     try:
-        n = matched_episodes_needed(p_discordant, difference, target, alpha)
+        size = sample_size(p_discordant, difference, target, alpha)
     except ValueError as exc:
         raise InputError(f"--difference {difference:g} with --p-discordant {p_discordant:g}: {exc}") from None
-    if n is None:
-        raise InputError(f"no number of matched episodes up to 1000000 reaches power {target:g}")
-    got = mcnemar_power(n, p_discordant, difference, alpha)
-    say(f"{n} matched episodes (power {got:.3f} at alpha {alpha:g}, two-sided McNemar exact test; "
-        f"discordance {p_discordant:g}, difference {difference:g})")
+    given = f"discordance {p_discordant:g}, difference {difference:g}"
+    if size.exact:
+        got = mcnemar_power(size.n, p_discordant, difference, alpha)
+        say(f"{size.n} matched episodes (power {got:.3f} at alpha {alpha:g}, two-sided McNemar exact test; {given})")
+    elif size.n is not None:
+        say(f"about {size.n:,} matched episodes (normal approximation to McNemar's test at power {target:g}, alpha {alpha:g}; "
+            f"above {EXACT_SCAN_MAX:,} the exact test's first n is not searched; {given})")
+    else:
+        approx = "overflows a float" if size.approximate == float("inf") else f"is {size.approximate:.3g}"
+        say(f"more than {SAMPLE_SIZE_CAP:.0e} matched episodes (the normal approximation {approx}; "
+            f"a difference this small cannot be measured by matched episodes; {given})".replace("1e+12", "10^12"))
