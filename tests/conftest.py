@@ -45,3 +45,11 @@ def db_url(request, tmp_path):
     if request.param == "sqlite":
         return str(tmp_path / "t.db")
     return request.getfixturevalue("postgres_server").new_database()
+
+
+# -- Hypothesis: `--hypothesis-profile=battery` runs tests/test_hostile_files.py's larger battery -------------------------
+
+from hypothesis import HealthCheck as _HC, settings as _hsettings  # noqa: E402
+
+_hsettings.register_profile("battery", max_examples=2000, deadline=None,
+                            suppress_health_check=[_HC.function_scoped_fixture, _HC.too_slow])

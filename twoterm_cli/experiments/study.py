@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 import time
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -28,7 +27,7 @@ from ..arms import ArmConfig
 from ..errors import InputError, TwotermError, suggest
 from ..executor import WorkerState, group_by_trunk
 from ..store import Store
-from ..workcells.spec import read_text
+from ..workcells.spec import loads_toml, read_text
 from .commands import Plan, fallback, frontier, noise, occupancy, reach
 from .common import Progress, RunResult, Settings, plan_tasks, run_arms
 
@@ -214,11 +213,7 @@ def load_protocol(name_or_path: str) -> Protocol:
         except TwotermError as exc:
             raise ProtocolError(str(exc)) from None
         source = str(path)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ProtocolError(f"{source}: not valid TOML: {exc}") from None
-    return parse_protocol(data, source)
+    return parse_protocol(loads_toml(text, source, ProtocolError), source)
 
 
 # -- planning --------------------------------------------------------------------------------------------

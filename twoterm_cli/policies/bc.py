@@ -172,17 +172,51 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     try:
         meta = json.loads(str(arrays["meta"]))
     except ValueError:
-        raise _bad(path, "its meta record is not JSON") from None
+        raise _bad(path, "meta is not JSON") from None
+    except RecursionError:  # JSON nested thousands deep
+        raise _bad(path, "meta is nested too deep to read") from None
     if not isinstance(meta, dict) or meta.get("kind") != KIND:
         raise _bad(path, f"not a {KIND} checkpoint")
     if meta.get("format_version") != FORMAT_VERSION:
         raise _bad(path, f"format version {meta.get('format_version')!r}; this twoterm reads version {FORMAT_VERSION}"
                          " (retrain it with twoterm policy train)")
-    if tuple(meta.get("features", ())) != FEATURES:
-        raise _bad(path, f"trained on other observation features ({len(meta.get('features', ()))} named); "
+    feats = meta.get("features", ())
+    if not isinstance(feats, list) or tuple(feats) != FEATURES:
+        named = f"{len(feats)} named" if isinstance(feats, list) else f"not a list: {type(feats).__name__}"
+        raise _bad(path, f"meta.features: trained on other observation features ({named}); "
                          f"this twoterm builds {len(FEATURES)} (retrain it with twoterm policy train)")
+    _check_meta(path, meta)
     _check_shapes(path, arrays, meta)
+    if arrays["demo_seeds"].ndim != 1 or arrays["demo_seeds"].dtype.kind not in "iu":
+        raise _bad(path, f"demo_seeds must be a list of integers, got {arrays['demo_seeds'].dtype} of shape "
+                         f"{arrays['demo_seeds'].shape}")
     return Checkpoint(p, arrays, meta)
+
+
+def _check_meta(path, meta: dict) -> None:
+    """Refuse a meta record whose fields (those the policy and `policy show` read) have the wrong type or range."""
+    def whole(v):
+        return isinstance(v, int) and not isinstance(v, bool)
+
+    def number(v):
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    checks = {
+        "layers": lambda v: whole(v) and 1 <= v <= 64, "chunk": lambda v: whole(v) and 1 <= v <= 1000,
+        "action_dim": lambda v: v == ACTION_DIM, "activation": lambda v: v == "relu",
+        "hidden": lambda v: isinstance(v, list) and all(whole(h) and h >= 1 for h in v),
+        "constant_actions": lambda v: isinstance(v, list) and all(whole(i) and 0 <= i < ACTION_DIM for i in v),
+        "demos_run": lambda v: whole(v) and v >= 0, "demos_kept": lambda v: whole(v) and v >= 0,
+        "samples": lambda v: whole(v) and v >= 0, "final_loss": number,
+        "torch": lambda v: isinstance(v, str), "workcell": lambda v: isinstance(v, str),
+        "train": lambda v: isinstance(v, dict) and whole(v.get("seed")) and whole(v.get("epochs")),
+    }
+    for k, ok in checks.items():
+        if k not in meta:
+            raise _bad(path, f"meta.{k} is missing")
+        if not ok(meta[k]):
+            shown = repr(meta[k])
+            raise _bad(path, f"meta.{k} is invalid: {shown if len(shown) <= 60 else shown[:57] + '...'}")
 
 
 def _check_shapes(path, arrays: dict, meta: dict) -> None:

@@ -400,11 +400,69 @@ def read_text(path: Path) -> str:
     except OSError as exc:
         raise WorkcellError(f"{path}: cannot read: {exc.strerror or exc}") from None
     if len(raw) > MAX_FILE_BYTES:
-        raise WorkcellError(f"{path}: larger than {MAX_FILE_BYTES >> 10} KiB; a workcell file is a short TOML text")
+        raise WorkcellError(f"{path}: larger than {MAX_FILE_BYTES >> 10} KiB; a workcell or study file is a short TOML text")
     try:
         return raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise WorkcellError(f"{path}: not UTF-8 text (byte {exc.start}); save the workcell file as UTF-8") from None
+
+
+#: No field of a workcell or study file nests deeper than a table of lists; deeper is refused before anything reads it.
+MAX_NESTING = 16
+
+
+def _deepest_line(text: str) -> str:
+    """Return "line N (field 'k')" for the line whose brackets nest deepest, for a message."""
+    import re
+
+    best, where = 0, ""
+    for i, line in enumerate(text.splitlines(), 1):
+        depth = top = 0
+        for ch in line:
+            if ch in "[{":
+                depth += 1
+                top = max(top, depth)
+            elif ch in "]}":
+                depth -= 1
+        if top > best:
+            key = re.match(r"\s*([^=\[\]{}\s]+)\s*=", line)
+            best, where = top, f"line {i}" + (f" (field {key.group(1)!r})" if key else "")
+    return where or "the file"
+
+
+def _too_deep(data: Any, limit: int) -> str | None:
+    """Return the dotted field of the first value nested deeper than ``limit`` (None if none), without recursion."""
+    stack = [(data, 0, "")]
+    while stack:
+        v, depth, where = stack.pop()
+        if depth > limit:
+            return where
+        if isinstance(v, dict):
+            stack.extend((x, depth + 1, f"{where}.{k}" if where else str(k)) for k, x in v.items())
+        elif isinstance(v, list):
+            stack.extend((x, depth + 1, f"{where}[{i}]") for i, x in enumerate(v))
+    return None
+
+
+def loads_toml(text: str, source: str, error: type[InputError]) -> dict:
+    """Return the parsed TOML ``text`` of ``source``; raise ``error`` (one line naming the file) if it is not usable.
+
+    Python's TOML parser recurses once per nesting level, so ``x = [[[...]]]``
+    thousands deep ends in RecursionError: refused here as too deep, as is
+    any value nested more than :data:`MAX_NESTING` levels (no field needs it,
+    and the code that reads fields need not guard against it).
+    """
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{source}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise error(f"{source}: {_deepest_line(text)}: nested too deep to read (no field nests more than "
+                    f"{MAX_NESTING} levels)") from None
+    deep = _too_deep(data, MAX_NESTING)
+    if deep is not None:
+        raise error(f"{source}: {deep.split('[')[0]}: nested more than {MAX_NESTING} levels deep; no field nests that deep")
+    return data
 
 
 def load(name_or_path: str | Path) -> WorkcellSpec:
@@ -418,8 +476,4 @@ def load(name_or_path: str | Path) -> WorkcellSpec:
             hint = suggest(s, builtin_names()) or "; `twoterm workcells` lists the built-in ones"
             raise WorkcellError(f"unknown workcell {s!r}: neither a built-in name nor a file{hint}")
         text, source = read_text(p), str(p)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise WorkcellError(f"{source}: not valid TOML: {exc}") from None
-    return parse(data, source)
+    return parse(loads_toml(text, source, WorkcellError), source)
