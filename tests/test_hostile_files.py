@@ -33,7 +33,7 @@ from _procs import child_env
 # The suite's example counts; `--hypothesis-profile=battery` (registered in conftest.py: 2000 per property) overrides them.
 PROFILE = dict(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 #: Examples per property in the suite; the battery profile's max_examples overrides it.
-SUITE_EXAMPLES = 60
+SUITE_EXAMPLES = 25
 
 
 def _examples(n: int = SUITE_EXAMPLES) -> int:

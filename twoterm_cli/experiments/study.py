@@ -113,6 +113,12 @@ class _Problems:
             raise ProtocolError(f"{self.source}: {len(self.items)} problems:\n" + "\n".join(f"  - {p}" for p in self.items))
 
 
+def _shown(v: Any) -> str:
+    """Return repr(v) cut to 60 characters: a message line names a bad value, it does not echo a megabyte of it."""
+    r = repr(v)
+    return r if len(r) <= 60 else r[:57] + "..."
+
+
 def _number(v: Any) -> bool:
     return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
 
@@ -139,7 +145,7 @@ def _check_types(p: _Problems, where: str, e: dict) -> None:
     }
     for k, ok in kinds.items():
         if k in e and not ok(e[k]):
-            p.add(f"{where}.{k}", f"invalid value {e[k]!r}")
+            p.add(f"{where}.{k}", f"invalid value {_shown(e[k])}")
 
 
 def parse_protocol(data: dict, source: str) -> Protocol:
@@ -148,13 +154,16 @@ def parse_protocol(data: dict, source: str) -> Protocol:
     for k in data:
         if k not in _TOP:
             p.add(k, f"unknown field{suggest(k, _TOP)}")
+    for k in ("name", "description"):
+        if k in data and not isinstance(data[k], str):
+            p.add(k, f"must be a string, got {_shown(data[k])}")
     default_episodes = data.get("episodes", 192)
     default_allowance = data.get("allowance_mm", 20.0)
     if not (isinstance(default_episodes, int) and not isinstance(default_episodes, bool) and default_episodes >= 1):
-        p.add("episodes", f"must be an integer >= 1, got {default_episodes!r}")
+        p.add("episodes", f"must be an integer >= 1, got {_shown(default_episodes)}")
         default_episodes = 192
     if not _number(default_allowance) or default_allowance < 0:
-        p.add("allowance_mm", f"must be a number >= 0, got {default_allowance!r}")
+        p.add("allowance_mm", f"must be a number >= 0, got {_shown(default_allowance)}")
         default_allowance = 20.0
     raw = data.get("experiment")
     if not isinstance(raw, list) or not raw:
@@ -166,10 +175,14 @@ def parse_protocol(data: dict, source: str) -> Protocol:
             p.add(f"experiment[{i}]", "must be a table")
             continue
         name = e.get("name", f"experiment{i}")
+        if not isinstance(name, str):
+            p.add(f"experiment[{i}].name", f"must be a string, got {_shown(name)}")
+            name = f"experiment{i}"
         where = f"experiment[{i}] ({name})"
         kind = e.get("kind")
-        if kind not in KINDS:
-            p.add(f"{where}.kind", f"unknown kind {kind!r}{suggest(kind, KINDS)}; choose from {', '.join(KINDS)}")
+        if not isinstance(kind, str) or kind not in KINDS:
+            shown = _shown(kind)
+            p.add(f"{where}.kind", f"unknown kind {shown}{suggest(str(kind), KINDS)}; choose from {', '.join(KINDS)}")
             continue
         allowed = _COMMON | _FIELDS[kind]
         for k in e:
