@@ -171,7 +171,9 @@ def plot_traces(traces: list[EpisodeTrace], path: str | Path, allowance_m: float
     ok = ", ".join(f"{'success' if tr.success else 'failure'}" for tr in traces)
     fig.suptitle(f"{base.arm.workcell}, seed {base.seed}: {names} ({ok})", fontsize=9)
     fig.tight_layout()
+    from .report.figure import fixed_metadata
+
     path = Path(path)
-    fig.savefig(path, bbox_inches="tight")
+    fig.savefig(path, bbox_inches="tight", metadata=fixed_metadata(path))
     plt.close(fig)
     return path

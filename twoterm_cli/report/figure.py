@@ -223,11 +223,21 @@ def frontier_figure(groups: dict[str, list[ArmData]], allowance_m: float, error_
     return fig
 
 
+def fixed_metadata(path: Path) -> dict:
+    """Return savefig metadata that makes the file's bytes depend on the figure only (no date, no program version)."""
+    suffix = Path(path).suffix.lower()
+    if suffix == ".pdf":
+        return {"CreationDate": None, "Creator": None, "Producer": None}
+    if suffix == ".png":
+        return {"Software": None}
+    return {}
+
+
 def _save(fig, stem: Path, pdf: bool = True) -> list[Path]:
     plt = _plt()
     paths = [stem.with_suffix(".png")] + ([stem.with_suffix(".pdf")] if pdf else [])
     for p in paths:
-        fig.savefig(p, dpi=160, bbox_inches="tight")
+        fig.savefig(p, dpi=160, bbox_inches="tight", metadata=fixed_metadata(p))
     plt.close(fig)
     return paths
 

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import re
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -129,14 +132,109 @@ def _figures_for(t: TableData, every: list[ArmData], arms: list[ArmData], allowa
     return figs
 
 
+#: The files a report writes (and nothing else): a folder holding only these may be replaced whole.
+_REPORT_FILE = re.compile(r"[^.][^/]*\.(html|md|csv|tex|png|pdf)")
+_NEW = ".new-"
+
+
+def _replaceable(out_dir: Path) -> bool:
+    """Return whether ``out_dir`` holds nothing but report files (so swapping the whole folder loses nothing else)."""
+    try:
+        with os.scandir(out_dir) as it:
+            return all(e.is_file(follow_symlinks=False) and _REPORT_FILE.fullmatch(e.name) for e in it)
+    except OSError:
+        return False
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two directories in one step (Linux renameat2 RENAME_EXCHANGE); return False where that is not available."""
+    import ctypes
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    AT_FDCWD, RENAME_EXCHANGE = -100, 2
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    if fn(AT_FDCWD, os.fsencode(a), AT_FDCWD, os.fsencode(b), RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (22, 38, 95):  # EINVAL, ENOSYS, EOPNOTSUPP: the file system or kernel cannot; rename twice instead
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def _swap_in(new: Path, out_dir: Path) -> None:
+    """Put the folder ``new`` in ``out_dir``'s place; the previous contents end up in ``new`` (removed by the caller)."""
+    if _exchange(new, out_dir):
+        return
+    # Two renames: a kill between them leaves the previous report whole under the hidden sibling ".NAME.old-PID".
+    old = out_dir.with_name(f".{out_dir.name}.old-{os.getpid()}")
+    os.rename(out_dir, old)
+    os.rename(new, out_dir)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _remove_stale(out_dir: Path) -> None:
+    """Remove the hidden siblings left by reports into ``out_dir`` that were killed (their process is gone)."""
+    for p in out_dir.parent.glob(f".{out_dir.name}.*-*"):
+        m = re.fullmatch(re.escape(f".{out_dir.name}.") + r"(?:new|old)-(\d+)(?:-.*)?", p.name)
+        if not m:
+            continue
+        try:
+            os.kill(int(m.group(1)), 0)
+            continue  # that report is still writing
+        except ProcessLookupError:
+            shutil.rmtree(p, ignore_errors=True)
+        except (PermissionError, OverflowError):
+            continue
+
+
 def write_report(out_dir: Path, tables: list[TableData], arms: list[ArmData], allowance_m: float,
                  error_bars: bool = True, selection: ArmSelection | None = None, source: str = "twoterm report") -> list[Path]:
     """Write index.html, the tables and the figures into ``out_dir``; return the paths written.
 
     ``selection`` chooses the arms the figures show (the tables always show
     every arm); ``source`` says on the page where the numbers come from.
+
+    The report is written into a hidden sibling folder and swapped in when
+    whole, so ``out_dir`` is always either the previous report or the new
+    one (a report killed part-way leaves the previous one as it was). A
+    folder that holds anything besides report files (``--out .``), or is a
+    symbolic link, is never replaced: there the files are written in place.
     """
+    import tempfile
+
     prepare_dir(out_dir)
+    out_dir = Path(out_dir)
+    staged = None
+    if not out_dir.is_symlink() and _replaceable(out_dir):
+        _remove_stale(out_dir)
+        try:
+            staged = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}{_NEW}{os.getpid()}-", dir=out_dir.parent))
+            os.chmod(staged, out_dir.stat().st_mode & 0o7777)
+        except OSError:
+            staged = None  # the folder above is not writable: write in place
+    if staged is None:
+        return _write_files(out_dir, out_dir, tables, arms, allowance_m, error_bars, selection, source)
+    try:
+        written = _write_files(staged, out_dir, tables, arms, allowance_m, error_bars, selection, source)
+        try:
+            _swap_in(staged, out_dir)
+        except OSError as exc:
+            raise ReportNotWritten(f"--out {out_dir}: cannot put the new report in place: {exc.strerror or exc}") from None
+    finally:
+        shutil.rmtree(staged, ignore_errors=True)
+    return [out_dir / p.relative_to(staged) for p in written]
+
+
+def _write_files(where: Path, out_dir: Path, tables: list[TableData], arms: list[ArmData], allowance_m: float,
+                 error_bars: bool, selection: ArmSelection | None, source: str) -> list[Path]:
+    """Write the report's files into the folder ``where`` (``out_dir`` or its staged sibling)."""
     shown = (selection or ArmSelection()).apply(arms)
     reference = one_reference(shown)  # occupancy needs its own unfiltered arm; the rest show one
     written: list[Path] = []
@@ -145,19 +243,19 @@ def write_report(out_dir: Path, tables: list[TableData], arms: list[ArmData], al
         for t in tables:
             files = []
             for suffix, render_fn in ((".md", to_markdown), (".csv", to_csv), (".tex", to_latex)):
-                path = out_dir / f"{t.key}{suffix}"
+                path = where / f"{t.key}{suffix}"
                 path.write_text(render_fn(t))
                 written.append(path)
                 files.append(path.name)
-            figs = _figures_for(t, shown, reference, allowance_m, out_dir, error_bars, written)
+            figs = _figures_for(t, shown, reference, allowance_m, where, error_bars, written)
             sections.append(Section(t, figs, files + [f.png.name for f in figs]))
         panels = frontier_panels(reference)
         if panels:
-            written += write_frontier({k: frontier_arms(v) for k, v in panels.items()}, allowance_m, out_dir, error_bars)
-        index = out_dir / "index.html"
+            written += write_frontier({k: frontier_arms(v) for k, v in panels.items()}, allowance_m, where, error_bars)
+        index = where / "index.html"
         index.write_text(render(sections, "twoterm report", source))
         written.append(index)
     except OSError as exc:
-        where = exc.filename or out_dir
-        raise ReportNotWritten(f"--out {out_dir}: cannot write {where}: {exc.strerror or exc}") from None
+        failed = out_dir / Path(exc.filename).name if exc.filename else out_dir  # the staged folder is not the user's
+        raise ReportNotWritten(f"--out {out_dir}: cannot write {failed}: {exc.strerror or exc}") from None
     return written

@@ -10,7 +10,6 @@ from __future__ import annotations
 import base64
 import html
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
 from pathlib import Path
 
 from .tables import TableData
@@ -69,14 +68,13 @@ def _notes_html(t: TableData) -> str:
 def render(sections: list[Section], title: str, source: str) -> str:
     """Return the page's HTML for ``sections`` (every figure read from its PNG and embedded)."""
     e = html.escape
-    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     toc = "".join(f'<li><a href="#{e(s.table.key)}">{e(s.table.title)}</a></li>' for s in sections)
     parts = [
         "<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
         '<meta name="viewport" content="width=device-width, initial-scale=1">',
         f"<title>{e(title)}</title><style>{_CSS}</style></head><body>",
         f"<h1>{e(title)}</h1>",
-        f"<p>{e(source)}; written {e(stamp)}. Rates are on the seeds every arm of a table shares; p-values are "
+        f"<p>{e(source)}. Rates are on the seeds every arm of a table shares; p-values are "
         "McNemar's exact test on those matched pairs, with the discordant counts (b/c) and the minimum detectable "
         "difference (MDD) at 80% power. Error bars: 95% Wilson intervals.</p>",
         f'<ol class="toc">{toc}</ol>',

@@ -70,6 +70,8 @@ def write_topview(spec: WorkcellSpec, path: str | Path, w_range_mm: tuple[float,
     ax.legend(loc="lower right", fontsize=7, frameon=True)
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path)
+    # No creation date or program version in the file: the same workcell draws the same bytes.
+    fig.savefig(path, metadata={".pdf": {"CreationDate": None, "Creator": None, "Producer": None},
+                                ".png": {"Software": None}}.get(path.suffix.lower()))
     plt.close(fig)
     return path
