@@ -309,6 +309,23 @@ def test_random_bytes_as_any_file(work, raw):
     assert not db.exists()
 
 
+#: Study files the battery found a traceback for (each a TypeError before the fix), kept as fixed cases.
+FOUND = [
+    ('name = "reach"', "name = [[[]]]", "experiment[0].name"),
+    ('workcells = ["frontier_bench"]', "workcells = nan", "workcells: invalid value nan"),
+]
+
+
+@pytest.mark.parametrize("old,new,needle", FOUND, ids=[n for _, n, _ in FOUND])
+def test_study_files_the_battery_found(tmp_path, old, new, needle):
+    f = tmp_path / "found.toml"
+    f.write_text(PAPER.replace(old, new, 1))
+    code, out, exc = _cli("study", f, "--dry-run", "--no-estimate", "--db", tmp_path / "never.db")
+    assert code == 2
+    _refused_or_ok(code, out, exc, str(f), needle)
+    assert not (tmp_path / "never.db").exists()
+
+
 def test_a_few_hostile_files_through_the_real_commands(tmp_path):
     """The same promise through the installed entry point (subprocesses), for one file of each kind."""
     bad_wc = tmp_path / "wc.toml"

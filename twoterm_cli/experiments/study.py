@@ -148,6 +148,11 @@ def _check_types(p: _Problems, where: str, e: dict) -> None:
             p.add(f"{where}.{k}", f"invalid value {_shown(e[k])}")
 
 
+def _workcells(v: Any) -> tuple[str, ...]:
+    # An invalid value is already listed as a problem; the experiment is kept (with none) so the rest are checked too.
+    return tuple(v) if isinstance(v, list) and all(isinstance(w, str) for w in v) else ()
+
+
 def parse_protocol(data: dict, source: str) -> Protocol:
     """Return the validated protocol of a parsed TOML document; raise ProtocolError listing every problem."""
     p = _Problems(source)
@@ -197,7 +202,7 @@ def parse_protocol(data: dict, source: str) -> Protocol:
         names.add(name)
         params = {k: v for k, v in e.items() if k not in _COMMON}
         experiments.append(Experiment(
-            name=str(name), kind=kind, title=str(e.get("title", "")), workcells=tuple(e.get("workcells") or ()),
+            name=str(name), kind=kind, title=str(e.get("title", "")), workcells=_workcells(e.get("workcells")),
             episodes=e.get("episodes", default_episodes) if isinstance(e.get("episodes", default_episodes), int) else default_episodes,
             allowance_mm=float(e["allowance_mm"]) if _number(e.get("allowance_mm")) else float(default_allowance),
             params=params, policy=e.get("policy"),
