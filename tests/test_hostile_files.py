@@ -326,6 +326,18 @@ def test_study_files_the_battery_found(tmp_path, old, new, needle):
     assert not (tmp_path / "never.db").exists()
 
 
+@pytest.mark.parametrize("name,dtype", [("obs_std", "U3"), ("w0", "U3"), ("act_std", np.complex64), ("demo_seeds", np.bool_)])
+def test_checkpoint_arrays_of_the_wrong_kind_the_battery_found(tmp_path, name, dtype):
+    # A string normalisation scale was a numpy UFuncTypeError before the fix.
+    a = _ckpt_arrays()
+    a[name] = a[name].astype(dtype)
+    f = tmp_path / "kind.npz"
+    save_checkpoint(f, a)
+    code, out, exc = _cli("policy", "show", f)
+    assert code == 2
+    _refused_or_ok(code, out, exc, str(f), name)
+
+
 def test_a_few_hostile_files_through_the_real_commands(tmp_path):
     """The same promise through the installed entry point (subprocesses), for one file of each kind."""
     bad_wc = tmp_path / "wc.toml"

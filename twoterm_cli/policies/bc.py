@@ -224,6 +224,9 @@ def _check_shapes(path, arrays: dict, meta: dict) -> None:
     if not isinstance(n, int) or n < 1 or not isinstance(chunk, int) or chunk < 1:
         raise _bad(path, f"bad architecture in meta: layers={n!r}, chunk={chunk!r}")
     F, A = len(FEATURES), ACTION_DIM
+    for name, a in sorted(arrays.items()):
+        if name not in ("meta", "content_hash") and a.dtype.kind not in "fiu":
+            raise _bad(path, f"{name} holds {a.dtype} values; a checkpoint's arrays hold real numbers")
     for name, shape in (("obs_mean", (F,)), ("obs_std", (F,)), ("act_mean", (A,)), ("act_std", (A,))):
         if arrays[name].shape != shape:
             raise _bad(path, f"{name} has shape {arrays[name].shape}, expected {shape}")
