@@ -12,7 +12,6 @@ larger battery (docs/guarantees.md gives both counts).
 
 import json
 import math
-import os
 import re
 import subprocess
 import sys

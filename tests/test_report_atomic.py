@@ -1,7 +1,6 @@
 """A report folder is the previous report or the new one, never a mix; one database gives the same bytes (issue 28, item 5)."""
 
 import hashlib
-import os
 import signal
 import subprocess
 import sys

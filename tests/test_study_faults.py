@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from _procs import child_env
+from test_reliability import _children, _episodes as _count
 
 PROTOCOL = """
 name = "tiny"
@@ -42,27 +43,6 @@ def _study(tmp, db, out):
     return subprocess.Popen([sys.executable, "-m", "twoterm_cli", "study", str(tmp / "tiny.toml"), "--db", str(db), "--out", str(out),
                              *map(str, ARGS)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=child_env(),
                             cwd=tmp)
-
-
-def _count(db) -> int:
-    try:
-        c = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
-        try:
-            return c.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
-        finally:
-            c.close()
-    except sqlite3.Error:
-        return 0
-
-
-def _children(pid):
-    out = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        try:
-            out += [int(x) for x in (task / "children").read_text().split()]
-        except FileNotFoundError:
-            pass
-    return out
 
 
 def _dump(db) -> dict:
