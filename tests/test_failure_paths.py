@@ -162,7 +162,7 @@ import sys
 import twoterm_cli.cli.power as p
 def broken(*a, **k):
     raise ZeroDivisionError("planted fault")
-p.matched_episodes_needed = broken
+p.sample_size = broken
 from twoterm_cli.__main__ import main
 sys.argv = ["twoterm", *sys.argv[1:]]
 main()
