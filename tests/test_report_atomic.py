@@ -50,6 +50,13 @@ def test_a_folder_with_other_files_is_written_in_place_and_keeps_them(tmp_path, 
     (out / "sub").mkdir()
     _report(db, out)
     assert (out / "notes.txt").read_text() == "mine" and (out / "sub").is_dir() and (out / "index.html").exists()
+    # A folder of only Markdown and PDF files that no report wrote (no marker) is not replaced either.
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    (docs / "README.md").write_text("mine")
+    (docs / "paper.pdf").write_bytes(b"%PDF mine")
+    _report(db, docs)
+    assert (docs / "README.md").read_text() == "mine" and (docs / "paper.pdf").read_bytes() == b"%PDF mine"
 
 
 def _staged(parent: Path, name: str):

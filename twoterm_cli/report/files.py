@@ -132,18 +132,27 @@ def _figures_for(t: TableData, every: list[ArmData], arms: list[ArmData], allowa
     return figs
 
 
-#: The files a report writes (and nothing else): a folder holding only these may be replaced whole.
+#: The files a report writes: a folder holding only these, and the marker, may be replaced whole.
 _REPORT_FILE = re.compile(r"[^.][^/]*\.(html|md|csv|tex|png|pdf)")
+#: Written into every report folder that is replaced whole: a folder without it (docs/, a folder of the user's
+#: Markdown files) is never replaced, only written into.
+MARKER = ".twoterm-report"
+_MARKER_TEXT = "A twoterm report: the next `twoterm report --out` here replaces this folder whole.\n"
 _NEW = ".new-"
 
 
 def _replaceable(out_dir: Path) -> bool:
-    """Return whether ``out_dir`` holds nothing but report files (so swapping the whole folder loses nothing else)."""
+    """Return whether ``out_dir`` is empty, or a previous report holding nothing but report files."""
     try:
         with os.scandir(out_dir) as it:
-            return all(e.is_file(follow_symlinks=False) and _REPORT_FILE.fullmatch(e.name) for e in it)
+            entries = list(it)
     except OSError:
         return False
+    if not entries:
+        return True
+    names = {e.name for e in entries}
+    return MARKER in names and all(e.is_file(follow_symlinks=False) and (e.name == MARKER or _REPORT_FILE.fullmatch(e.name))
+                                   for e in entries)
 
 
 def _exchange(a: Path, b: Path) -> bool:
@@ -203,9 +212,10 @@ def write_report(out_dir: Path, tables: list[TableData], arms: list[ArmData], al
 
     The report is written into a hidden sibling folder and swapped in when
     whole, so ``out_dir`` is always either the previous report or the new
-    one (a report killed part-way leaves the previous one as it was). A
-    folder that holds anything besides report files (``--out .``), or is a
-    symbolic link, is never replaced: there the files are written in place.
+    one (a report killed part-way leaves the previous one as it was). Only an
+    empty folder or a previous report (its ``.twoterm-report`` marker, and
+    nothing but report files) is replaced; any other folder (``--out .``,
+    a folder of the user's own Markdown) or a symbolic link is written into.
     """
     import tempfile
 
@@ -223,6 +233,10 @@ def write_report(out_dir: Path, tables: list[TableData], arms: list[ArmData], al
         return _write_files(out_dir, out_dir, tables, arms, allowance_m, error_bars, selection, source)
     try:
         written = _write_files(staged, out_dir, tables, arms, allowance_m, error_bars, selection, source)
+        try:
+            (staged / MARKER).write_text(_MARKER_TEXT)
+        except OSError as exc:
+            raise ReportNotWritten(f"--out {out_dir}: cannot write {out_dir / MARKER}: {exc.strerror or exc}") from None
         try:
             _swap_in(staged, out_dir)
         except OSError as exc:
