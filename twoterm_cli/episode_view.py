@@ -139,10 +139,12 @@ def plot_traces(traces: list[EpisodeTrace], path: str | Path, allowance_m: float
     """Draw :func:`trace_figure` into ``path`` (PNG, PDF or SVG by its suffix); return the path."""
     import matplotlib.pyplot as plt
 
+    from .report.figure import fixed_metadata
+
     fig = trace_figure(traces, allowance_m, width_in)
     path = Path(path)
     try:
-        fig.savefig(path, bbox_inches="tight")
+        fig.savefig(path, bbox_inches="tight", metadata=fixed_metadata(path))  # same episode, same bytes
     finally:
         plt.close(fig)
     return path

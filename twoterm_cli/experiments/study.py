@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 import time
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -28,7 +27,7 @@ from ..arms import ArmConfig
 from ..errors import InputError, TwotermError, suggest
 from ..executor import WorkerState, group_by_trunk
 from ..store import Store
-from ..workcells.spec import read_text
+from ..workcells.spec import loads_toml, read_text
 from .commands import Plan, fallback, frontier, noise, occupancy, reach
 from .common import Progress, RunResult, Settings, plan_tasks, run_arms
 
@@ -114,6 +113,12 @@ class _Problems:
             raise ProtocolError(f"{self.source}: {len(self.items)} problems:\n" + "\n".join(f"  - {p}" for p in self.items))
 
 
+def _shown(v: Any) -> str:
+    """Return repr(v) cut to 60 characters: a message line names a bad value, it does not echo a megabyte of it."""
+    r = repr(v)
+    return r if len(r) <= 60 else r[:57] + "..."
+
+
 def _number(v: Any) -> bool:
     return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
 
@@ -142,7 +147,12 @@ def _check_types(p: _Problems, where: str, e: dict) -> None:
     }
     for k, ok in kinds.items():
         if k in e and not ok(e[k]):
-            p.add(f"{where}.{k}", f"invalid value {e[k]!r}")
+            p.add(f"{where}.{k}", f"invalid value {_shown(e[k])}")
+
+
+def _workcells(v: Any) -> tuple[str, ...]:
+    # An invalid value is already listed as a problem; the experiment is kept (with none) so the rest are checked too.
+    return tuple(v) if isinstance(v, list) and all(isinstance(w, str) for w in v) else ()
 
 
 def parse_protocol(data: dict, source: str) -> Protocol:
@@ -151,13 +161,16 @@ def parse_protocol(data: dict, source: str) -> Protocol:
     for k in data:
         if k not in _TOP:
             p.add(k, f"unknown field{suggest(k, _TOP)}")
+    for k in ("name", "description"):
+        if k in data and not isinstance(data[k], str):
+            p.add(k, f"must be a string, got {_shown(data[k])}")
     default_episodes = data.get("episodes", 192)
     default_allowance = data.get("allowance_mm", 20.0)
     if not (isinstance(default_episodes, int) and not isinstance(default_episodes, bool) and default_episodes >= 1):
-        p.add("episodes", f"must be an integer >= 1, got {default_episodes!r}")
+        p.add("episodes", f"must be an integer >= 1, got {_shown(default_episodes)}")
         default_episodes = 192
     if not _number(default_allowance) or default_allowance < 0:
-        p.add("allowance_mm", f"must be a number >= 0, got {default_allowance!r}")
+        p.add("allowance_mm", f"must be a number >= 0, got {_shown(default_allowance)}")
         default_allowance = 20.0
     raw = data.get("experiment")
     if not isinstance(raw, list) or not raw:
@@ -169,10 +182,14 @@ def parse_protocol(data: dict, source: str) -> Protocol:
             p.add(f"experiment[{i}]", "must be a table")
             continue
         name = e.get("name", f"experiment{i}")
+        if not isinstance(name, str):
+            p.add(f"experiment[{i}].name", f"must be a string, got {_shown(name)}")
+            name = f"experiment{i}"
         where = f"experiment[{i}] ({name})"
         kind = e.get("kind")
-        if kind not in KINDS:
-            p.add(f"{where}.kind", f"unknown kind {kind!r}{suggest(kind, KINDS)}; choose from {', '.join(KINDS)}")
+        if not isinstance(kind, str) or kind not in KINDS:
+            shown = _shown(kind)
+            p.add(f"{where}.kind", f"unknown kind {shown}{suggest(str(kind), KINDS)}; choose from {', '.join(KINDS)}")
             continue
         allowed = _COMMON | _FIELDS[kind]
         for k in e:
@@ -187,7 +204,7 @@ def parse_protocol(data: dict, source: str) -> Protocol:
         names.add(name)
         params = {k: v for k, v in e.items() if k not in _COMMON}
         experiments.append(Experiment(
-            name=str(name), kind=kind, title=str(e.get("title", "")), workcells=tuple(e.get("workcells") or ()),
+            name=str(name), kind=kind, title=str(e.get("title", "")), workcells=_workcells(e.get("workcells")),
             episodes=e.get("episodes", default_episodes) if isinstance(e.get("episodes", default_episodes), int) else default_episodes,
             allowance_mm=float(e["allowance_mm"]) if _number(e.get("allowance_mm")) else float(default_allowance),
             params=params, policy=e.get("policy"),
@@ -216,11 +233,7 @@ def load_protocol(name_or_path: str) -> Protocol:
         except TwotermError as exc:
             raise ProtocolError(str(exc)) from None
         source = str(path)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ProtocolError(f"{source}: not valid TOML: {exc}") from None
-    return parse_protocol(data, source)
+    return parse_protocol(loads_toml(text, source, ProtocolError), source)
 
 
 # -- planning --------------------------------------------------------------------------------------------
