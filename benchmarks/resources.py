@@ -3,7 +3,7 @@
 Synthesizes a database through the store's own writer (Store.record, as the
 experiment commands store episodes): ARMS arms of a frontier (the unfiltered
 arm and conjunctive margins) x EPISODES seeds x STEPS steps, one module. Then
-runs `twoterm report --out`, `twoterm db info` and `twoterm sql "SELECT * FROM
+runs `twoterm report --out`, `twoterm db info`, `twoterm export` (CSV) and `twoterm sql "SELECT * FROM
 steps"` (CSV to /dev/null) on it, each as its own process under GNU time, and
 prints the wall time and the peak resident memory of each. Run it at two
 sizes to see what grows with the number of step rows:
@@ -80,6 +80,7 @@ def main() -> None:
         print(f"{'twoterm --version':<28} {baseline[0]:7.2f} s  {baseline[1]:6d} MiB  (start-up alone)")
         for label, args in (("report --out", ["report", "--db", str(db), "--out", str(tmp / "rep")]),
                             ("db info", ["db", "info", "--db", str(db)]),
+                            ("export --format csv", ["export", "--db", str(db), "--out", str(tmp / "episodes.csv")]),
                             ("sql SELECT * FROM steps", ["sql", "SELECT * FROM steps", "--db", str(db), "--format", "csv"])):
             wall, rss, rc = measure(args, tmp)
             print(f"{label:<28} {wall:7.2f} s  {rss:6d} MiB" + ("" if rc == 0 else f"  (exit {rc})"))
