@@ -46,6 +46,14 @@ def dbs(tmp_path_factory):
     return d
 
 
+def _copy(src: Path, dst: Path) -> None:
+    """Copy a SQLite database through SQLite's backup API: a file copy would miss what is still in its WAL."""
+    with sqlite3.connect(src) as a, sqlite3.connect(dst) as b:
+        a.backup(b)
+    a.close()
+    b.close()
+
+
 def _claim_identity(path: Path, like: Path) -> None:
     """Give the arms of ``path`` the identity (hash and config) of ``like``'s arms with the same predicate.
 
@@ -117,7 +125,7 @@ def test_same_runs_are_identical(dbs):
 
 def test_a_tiny_step_perturbation_is_numerically_different_with_the_same_outcomes(dbs, tmp_path):
     b = tmp_path / "perturbed.db"
-    shutil.copy(dbs / "a.db", b)
+    _copy(dbs / "a.db", b)
     c = sqlite3.connect(b)
     c.execute("UPDATE steps SET payload_x_m = payload_x_m + 1e-9 WHERE t = 10 AND episode_id = "
               "(SELECT id FROM episodes WHERE arm_id = 1 AND seed = 3)")
