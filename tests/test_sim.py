@@ -275,10 +275,11 @@ def test_pair_separation_is_the_gap_the_payload_must_span(name, gap, spans):
         assert mujoco.mj_geomDistance(m, d, t0, t1, 0.5, None) == pytest.approx(gap, abs=5e-4)
         w_min, w_max = wc.payload_half_extents()
         assert (w_min, w_max) == (pytest.approx(0.0180, abs=2e-4), pytest.approx(0.0341, abs=2e-4))
-        # The carton at its widest yaw (diagonal along the terminal axis), centred between
-        # the busbars at their height.
+        # The carton at its widest yaw (diagonal along the terminal axis, which is the
+        # module's yaw: the fixed benches turn it along the route), centred between the
+        # busbars at their height.
         mid = 0.5 * (d.geom_xpos[t0] + d.geom_xpos[t1])
-        yaw = np.arctan2(0.0180, 0.02896)
+        yaw = np.radians(wc.spec.modules[0].yaw_deg) + np.arctan2(0.0180, 0.02896)
         _place_payload(wc, mid, (np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)))
         clear = wc.geometry.true_terminal_clearances()[0]
         if spans:

@@ -77,6 +77,12 @@ def _geom(name: str, kind: str, size, pos, rgba, collide: bool = True) -> ET.Ele
     return ET.Element("geom", attrs)
 
 
+def case_half_extents(module: ModuleSpec) -> tuple[float, float, float]:
+    """Return the module case's half-extents (along the terminal axis, across it, up), metres: 10 mm beyond the busbars."""
+    along, across, tall = module.busbar_m
+    return (module.centre_offset_m + along / 2 + 0.010, across / 2 + 0.010, (module.height_m - tall) / 2)
+
+
 def module_body(index: int, module: ModuleSpec, bench_top: tuple[float, float, float]) -> ET.Element:
     """Return the fixed body of battery module ``index``: a case with two busbars on top.
 
@@ -96,7 +102,7 @@ def module_body(index: int, module: ModuleSpec, bench_top: tuple[float, float, f
     along, across, tall = module.busbar_m
     r = module.centre_offset_m
     case_h = module.height_m - tall
-    case_half = (r + along / 2 + 0.010, across / 2 + 0.010, case_h / 2)
+    case_half = case_half_extents(module)
     body.append(_geom(f"twoterm_module{index}_case", "box", case_half, (0, 0, case_h / 2), (0.2, 0.25, 0.3, 1)))
     zc = case_h + tall / 2
     for j, (x, rgba) in enumerate(((-r, (0.8, 0.1, 0.1, 1)), (r, (0.1, 0.1, 0.1, 1)))):

@@ -14,8 +14,9 @@ from .spec import WorkcellSpec
 
 #: Margins at which ``twoterm workcells show`` states the span condition (the frontier's defaults), metres.
 DEFAULT_MARGINS_M = (0.005, 0.010, 0.020, 0.030)
-#: A module closer than this to the pick or place spot sits under it (metres).
-UNDER_SPOT_M = 0.06
+#: A pick or place spot closer than this to a module's case footprint puts the payload on the module
+#: (metres): a resting payload's horizontal half-extent is at least this (the carton edge-on is 18 mm).
+UNDER_SPOT_M = 0.02
 
 
 @dataclass(frozen=True)
@@ -64,10 +65,25 @@ def layout_warnings(spec: WorkcellSpec) -> list[str]:
     out = []
     for i, m in enumerate(spec.modules):
         for what, xy in (("pick", spec.pick_m), ("place", spec.place_m)):
-            d = math.dist(m.center_m, xy)
-            if d < UNDER_SPOT_M + m.centre_offset_m:
-                out.append(f"module[{i}] is {d * 1000:.0f} mm from the {what} spot: the payload would start or end on it")
+            d = _footprint_distance(m, xy)
+            if d < UNDER_SPOT_M:
+                out.append(f"module[{i}]'s case is {d * 1000:.0f} mm from the {what} spot: the payload would start or end on it")
     return out + _reach_and_layout_warnings(spec)
+
+
+def _footprint_distance(m, xy) -> float:
+    """Return the horizontal distance from ``xy`` to the module's case footprint (0 inside it), metres.
+
+    The footprint, not the centre: a module beside a spot with its terminal
+    axis along the spot's edge (the fixed benches) is clear of a payload resting there.
+    """
+    from .builders import case_half_extents
+
+    hx, hy = case_half_extents(m)[:2]
+    yaw = math.radians(m.yaw_deg)
+    dx, dy = xy[0] - m.center_m[0], xy[1] - m.center_m[1]
+    u, v = math.cos(yaw) * dx + math.sin(yaw) * dy, -math.sin(yaw) * dx + math.cos(yaw) * dy
+    return math.hypot(max(abs(u) - hx, 0.0), max(abs(v) - hy, 0.0))
 
 
 def _reach_and_layout_warnings(spec: WorkcellSpec) -> list[str]:
