@@ -109,15 +109,16 @@ class WorkerState:
 
         arm = task.arms[0]
         opts = dict(task.policy_options)
-        pkey = (arm.policy, task.policy_options)
-        if pkey not in self.policies:
-            self.policies[pkey] = make_policy(arm.policy, **opts)
-        policy = self.policies[pkey]
         # The arm's stored workcell content, not today's file: an edited file is another arm.
+        spec = WorkcellSpec.from_data(arm.workcell_spec) if arm.workcell_spec else load(arm.workcell)
+        # A plain `bc` means the checkpoint of the workcell's task: the digest tells two apart.
+        pkey = (arm.policy, arm.policy_digest, task.policy_options)
+        if pkey not in self.policies:
+            self.policies[pkey] = make_policy(arm.policy, spec, **opts)
+        policy = self.policies[pkey]
         wkey = (arm.workcell_digest or arm.workcell, bool(policy.needs_image), arm.backend)
 
         def build():
-            spec = WorkcellSpec.from_data(arm.workcell_spec) if arm.workcell_spec else load(arm.workcell)
             return Workcell(spec, camera=policy.needs_image, backend=arm.backend)
 
         wc, instruction = self._workcell(wkey, build), opts.get("instruction")

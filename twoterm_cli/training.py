@@ -125,11 +125,20 @@ def _close_workers() -> None:
     _WORKER.clear()
 
 
+#: The policies demos can come from: a workcell's own ``policy`` must be one of them.
+DEMO_POLICIES = ("scripted", "scripted_arc")
+
+
+def _demo_policy(name: str):
+    from .policies.scripted import ScriptedArc, ScriptedPickPlace
+
+    return {"scripted": ScriptedPickPlace, "scripted_arc": ScriptedArc}[name]()
+
+
 def _demo_chunk(args) -> list[tuple[int, bool, np.ndarray, np.ndarray]]:
     spec_data, seeds = args
     from threadpoolctl import threadpool_limits
 
-    from .policies.scripted import ScriptedPickPlace
     from .workcells.env import SimulationError, Workcell
     from .workcells.spec import WorkcellSpec
 
@@ -141,7 +150,7 @@ def _demo_chunk(args) -> list[tuple[int, bool, np.ndarray, np.ndarray]]:
     wc, out = _WORKER[key], []
     for s in seeds:
         try:
-            ok, x, y = demo_episode(wc, ScriptedPickPlace(), s)
+            ok, x, y = demo_episode(wc, _demo_policy(spec_data["policy"]), s)
         except SimulationError:
             ok, x, y = False, np.zeros((0, len(FEATURES))), np.zeros((0, ACTION_DIM))
         out.append((s, ok, x, y))
@@ -150,11 +159,14 @@ def _demo_chunk(args) -> list[tuple[int, bool, np.ndarray, np.ndarray]]:
 
 def collect_demos(spec, n: int, seed_start: int = DEMO_SEED_START, workers: int = 1,
                   progress: Callable[[int, int, int], None] | None = None) -> Demos:
-    """Run ``n`` scripted episodes of ``spec`` (lean backend) and return the successful ones.
+    """Run ``n`` episodes of ``spec``'s own scripted policy (lean backend) and return the successful ones.
 
     Episodes run in ``workers`` processes, in chunks; the result is in seed
     order whatever the worker count. ``progress(done, kept, n)`` after each chunk.
     """
+    if spec.policy not in DEMO_POLICIES:
+        raise TrainingError(f"workcell {spec.name!r} names policy {spec.policy!r}; demos come from its own scripted "
+                            f"policy, one of {', '.join(DEMO_POLICIES)}")
     seeds = list(range(seed_start, seed_start + n))
     chunks = [seeds[i:i + 8] for i in range(0, n, 8)]
     data = spec.to_data()
@@ -279,6 +291,22 @@ def train(demos: Demos, cfg: TrainConfig, progress: Callable[[int, int, float], 
     return arrays
 
 
+def train_command(meta: dict) -> str:
+    """Return the ``twoterm policy train`` command that rebuilds a checkpoint from its ``meta`` record.
+
+    Every option that decides the file is in ``meta["train"]`` (the others,
+    ``--workers`` and ``--out``, do not change a byte); the demos' policy is the
+    workcell's own.
+    """
+    t = meta["train"]
+    d = TrainConfig()
+    args = [f"--workcell {meta.get('workcell', t['workcell'])}", f"--demos {t['demos']}", f"--epochs {t['epochs']}",
+            f"--seed {t['seed']}", f"--hidden {','.join(str(h) for h in t['hidden'])}", f"--chunk {t['chunk']}"]
+    odd = [k for k in ("batch", "lr", "weight_decay", "demo_seed_start") if t.get(k) != getattr(d, k)]
+    note = f"  # not CLI options, set in TrainConfig: {', '.join(f'{k}={t[k]}' for k in odd)}" if odd else ""
+    return "twoterm policy train " + " ".join(args) + " --out CHECKPOINT.npz" + note
+
+
 def plot_loss(losses, path: str | Path, title: str) -> None:
     """Write the training-loss curve (log scale) as a PNG at ``path``."""
     import matplotlib
@@ -328,6 +356,10 @@ def train_policy(out: str | Path, cfg: TrainConfig, workers: int = 1,
     meta = json.loads(str(arrays["meta"]))
     meta["workcell"] = spec.name
     meta["workcell_digest"] = spec.digest
+    if spec.policy != "scripted":
+        # Recorded only when it is not the default, so a checkpoint trained before demos could come
+        # from another policy (bc_frontier_bench.npz) is still rebuilt byte for byte.
+        meta["demo_policy"] = spec.policy
     arrays["meta"] = np.array(json.dumps(meta, sort_keys=True))
     digest = save_checkpoint(out, arrays)
     plot = out.with_suffix(".loss.png")

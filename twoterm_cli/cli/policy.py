@@ -77,6 +77,7 @@ def show(
 ) -> None:
     """Validate a BC checkpoint and print its record: architecture, training, demos, content hash."""
     from ..policies.bc import load_checkpoint, shipped_checkpoint
+    from ..training import train_command
 
     c = load_checkpoint(shipped_checkpoint() if path == "bc" else path)
     m = c.meta
@@ -88,6 +89,7 @@ def show(
         "epochs": m["train"]["epochs"], "demos_run": m["demos_run"], "demos_kept": m["demos_kept"],
         "demo_seeds": f"{int(c.demo_seeds.min())}..{int(c.demo_seeds.max())}" if len(c.demo_seeds) else "",
         "samples": m["samples"], "final_loss": m["final_loss"], "torch": m["torch"],
+        "demo_policy": m.get("demo_policy", "scripted"), "command": train_command(m),
     }
     if as_json:
         out.print_json(json.dumps(info))

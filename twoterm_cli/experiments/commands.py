@@ -76,7 +76,7 @@ def _arm(s: Settings, spec: WorkcellSpec, predicate: str = "none", margin_m: flo
         workcell=spec.name, policy=policy, predicate=predicate, margin_m=margin_m, floor_m=floor_m, fallback=fallback,
         horizon=s.horizon, noise_kind=noise_kind, noise_sigma_m=noise_sigma_m, extra=extra,
         fallback_params=fallback_params(fallback, **(fallback_opts or {})) if filtered else {},
-        workcell_spec=spec.to_data(), policy_digest=policy_digest(policy), max_steps=s.max_steps_for(spec),
+        workcell_spec=spec.to_data(), policy_digest=policy_digest(policy, spec), max_steps=s.max_steps_for(spec),
         backend=s.backend_for(policy),
         forecast_gain=FORECAST_GAIN_M.tolist() if filtered or "occupancy" in extra else None,
     )

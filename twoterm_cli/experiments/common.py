@@ -106,8 +106,8 @@ class Settings:
                 resolve(spec.policy)  # a workcell file names its own policy: say which file
             except PolicyError as exc:
                 raise WorkcellError(f"{spec.source}: field 'policy': {exc}") from None
-        for policy in {self.policy_for(s) for s in specs}:
-            make_policy_check(policy, dict(self.policy_options))  # refuses before any episode starts
+        for spec in specs:  # the workcell decides which shipped checkpoint a plain `bc` means
+            make_policy_check(self.policy_for(spec), dict(self.policy_options), spec)  # refuses before any episode starts
 
     def specs(self) -> list[WorkcellSpec]:
         """Return the resolved workcells; two different ones under one name are an error."""

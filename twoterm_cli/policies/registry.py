@@ -2,7 +2,9 @@
 
 A policy is named by a plain name (``scripted``, ``scripted_arc``) or by a
 kind and a checkpoint path (``openvla:PATH``, ``bc:PATH``); a checkpoint kind
-that ships a checkpoint (``bc``) also takes its plain name. Each entry says whether it
+that ships checkpoints (``bc``) also takes its plain name, which means the
+shipped checkpoint for the workcell's task (:mod:`.bc_tasks`), so resolving
+it takes the workcell. Each entry says whether it
 reads camera images, how to check its options before any episode starts,
 and how to build it; building imports its module lazily, so the registry
 itself loads nothing heavy.
@@ -29,7 +31,7 @@ class PolicyEntry:
     needs_image: bool = False  # the workcell must render the agentview camera
     checkpoint: bool = False  # named kind:PATH, identified by the checkpoint's digest
     options: tuple[str, ...] = ()  # the policy options (CLI) it takes
-    default_path: Callable[[], str] | None = None  # the shipped checkpoint its plain name means
+    default_path: Callable[..., str] | None = None  # default_path(spec or None): the shipped checkpoint its plain name means
     digest: Callable[[str], str] | None = None  # digest(path); default: checkpoint_digest of the file(s)
 
 
@@ -69,10 +71,15 @@ def _bc_check(path, **_):
     check_bc(path)
 
 
-def _bc_default():
-    from .bc import shipped_checkpoint
+def _bc_default(spec=None):
+    # Without a workcell (labels, `policy show bc`), the plain name means the carton's checkpoint.
+    if spec is None:
+        from .bc import shipped_checkpoint
 
-    return shipped_checkpoint()
+        return shipped_checkpoint()
+    from .bc_tasks import checkpoint_for
+
+    return checkpoint_for(spec)
 
 
 def _bc_digest(path):
@@ -105,28 +112,32 @@ def choices() -> list[str]:
     return out
 
 
-def resolve(name: str) -> tuple[PolicyEntry, str | None]:
-    """Return (entry, checkpoint path or None) for a policy name; raise PolicyError with a suggestion."""
+def resolve(name: str, spec=None) -> tuple[PolicyEntry, str | None]:
+    """Return (entry, checkpoint path or None) for a policy name; raise PolicyError with a suggestion.
+
+    ``spec``, the workcell the policy acts in, decides which shipped checkpoint
+    a plain checkpoint name (``bc``) means; an explicit ``kind:PATH`` ignores it.
+    """
     kind, sep, path = str(name).partition(":")
     e = POLICIES.get(kind)
     if e is not None and (e.checkpoint == bool(sep)) and (not e.checkpoint or path):
         return e, (path or None)
     if e is not None and e.default_path is not None and not sep:
-        return e, e.default_path()
+        return e, e.default_path(spec)
     if e is not None and e.checkpoint:
         raise PolicyError(f"policy {kind!r} needs a checkpoint: --policy {kind}:PATH")
     raise PolicyError(f"unknown policy {name!r}{suggest(name, choices())}; choose {', '.join(choices())}")
 
 
-def make_policy(name: str, **options) -> Policy:
-    """Return the policy ``name`` built with the options it takes (others are ignored)."""
-    e, path = resolve(name)
+def make_policy(name: str, spec=None, **options) -> Policy:
+    """Return the policy ``name`` (in workcell ``spec``) built with the options it takes (others are ignored)."""
+    e, path = resolve(name, spec)
     return e.build(path, **{k: v for k, v in options.items() if k in e.options})
 
 
-def make_policy_check(name: str, options: dict) -> None:
-    """Raise PolicyError if ``name`` or its options cannot make a policy, without loading weights."""
-    e, path = resolve(name)
+def make_policy_check(name: str, options: dict, spec=None) -> None:
+    """Raise PolicyError if ``name`` (in workcell ``spec``) or its options cannot make a policy, without loading weights."""
+    e, path = resolve(name, spec)
     if e.check is not None:
         e.check(path, **{k: v for k, v in options.items() if k in e.options})
 
@@ -136,9 +147,9 @@ def needs_image(name: str) -> bool:
     return resolve(name)[0].needs_image
 
 
-def policy_digest(name: str) -> str:
-    """Return the checkpoint digest of a policy name ('' for policies without a checkpoint)."""
-    e, path = resolve(name)
+def policy_digest(name: str, spec=None) -> str:
+    """Return the checkpoint digest of a policy name in workcell ``spec`` ('' for policies without a checkpoint)."""
+    e, path = resolve(name, spec)
     if not e.checkpoint:
         return ""
     if not Path(path).expanduser().exists():

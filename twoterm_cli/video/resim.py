@@ -142,12 +142,12 @@ def simulate(arm: ArmConfig, seed: int, width: int = 320, height: int = 240, wor
     from ..workcells.spec import WorkcellSpec, load
 
     policy_opts = {k: v for k, v in arm.extra.items() if k != "occupancy"}
-    policy = make_policy(arm.policy, **policy_opts)
+    spec = WorkcellSpec.from_data(arm.workcell_spec) if arm.workcell_spec else load(arm.workcell)
+    policy = make_policy(arm.policy, spec, **policy_opts)
     key = (arm.workcell_digest or arm.workcell, bool(policy.needs_image), arm.backend)
     own = workcells is None
     cache = {} if own else workcells
     if key not in cache:
-        spec = WorkcellSpec.from_data(arm.workcell_spec) if arm.workcell_spec else load(arm.workcell)
         cache[key] = Workcell(spec, camera=bool(policy.needs_image), backend=arm.backend)
     wc = cache[key]
     try:
