@@ -119,7 +119,7 @@ _SHARED = [
     ("workcell", Annotated[Optional[list[str]], _opt("--workcell", "-w", metavar="NAME|PATH", show_default="frontier_bench",
                                                      help="Workcell name or TOML path; repeat for several.")], None),
     ("policy", Annotated[Optional[str], _opt("--policy", metavar="NAME", show_default="the workcell's own",
-                                             help="scripted, scripted_arc or openvla:PATH.")], None),
+                                             help="scripted, scripted_arc, bc (the shipped clone of the workcell's task), bc:PATH or openvla:PATH.")], None),
     ("episodes", Annotated[int, _opt("--episodes", "-n", metavar="N", help="Matched episodes per arm (paper: 6 runs x 32 = 192).")], 192),
     ("seed_start", Annotated[int, _opt("--seed-start", metavar="SEED", help="First seed; every arm runs seeds SEED to SEED+N-1.")], 0),
     ("workers", Annotated[Optional[int], _opt("--workers", "-j", metavar="N", show_default="all cores", help="Worker processes (Ray actors with --executor ray).")], None),

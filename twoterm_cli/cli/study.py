@@ -17,7 +17,8 @@ from .common import err, error_line, handles_errors, out, rich_table, say
 from .experiments import ExperimentOptions, _opt, _sigterm_as_interrupt, experiment_options
 from .progress import StudyProgress
 
-_FROM_PROTOCOL = ("workcell", "policy", "episodes", "allowance", "unnorm_key", "instruction", "trust_remote_code", "center_crop")
+# --policy is the policy of every experiment that does not name its own (`--policy bc`: the learned clones).
+_FROM_PROTOCOL = ("workcell", "episodes", "allowance", "unnorm_key", "instruction", "trust_remote_code", "center_crop")
 
 
 def _minutes(seconds: float) -> str:
@@ -81,15 +82,27 @@ def _remaining(store, plan: ex.StudyPlan) -> dict[str, int]:
     return left
 
 
+def _policies(arms) -> str:
+    """Return the arms' policies, a checkpoint policy with the file it resolved to (`bc` means one per task)."""
+    from ..policies.registry import resolve
+    from ..workcells.spec import WorkcellSpec
+
+    names = []
+    for a in arms:
+        entry, path = resolve(a.policy, WorkcellSpec.from_data(a.workcell_spec))
+        names.append(f"{a.policy} ({Path(path).name})" if path and ":" not in a.policy else a.policy)
+    return ", ".join(dict.fromkeys(names))
+
+
 def _print_plan(plan: ex.StudyPlan) -> None:
     from rich.table import Table
     from rich.text import Text
 
     t = Table(title=Text(f"study {plan.protocol.name}: {len(plan.plans)} experiments"), show_lines=False)
-    for c in ("experiment", "kind", "reproduces", "workcells", "arms", "episodes"):
+    for c in ("experiment", "kind", "reproduces", "workcells", "policy", "arms", "episodes"):
         t.add_column(c)
     for e, p in plan.plans:
-        t.add_row(*(Text(str(v)) for v in (e.name, e.kind, e.title, ", ".join(e.workcells), len(p.arms),
+        t.add_row(*(Text(str(v)) for v in (e.name, e.kind, e.title, ", ".join(e.workcells), _policies(p.arms), len(p.arms),
                                           len(p.arms) * p.settings.episodes)))
     out.print(t)
     shared = plan.shared_arms()
