@@ -130,3 +130,34 @@ def test_study_cli_takes_policy_and_an_experiment_keeps_its_own(tmp_path):
     bad.write_text(proto.read_text().replace("reach_can_72_119", str(_edited(tmp_path, 'payload = "carton"', 'payload = "milk"'))))
     r = CliRunner().invoke(app, ["study", str(bad), "--policy", "bc", "--dry-run", "--no-estimate"])
     assert r.exit_code == 2 and "no shipped BC checkpoint for workcell 'other_task'" in r.output
+
+
+def test_demos_come_from_the_workcells_own_scripted_policy(tmp_path):
+    from twoterm_cli.policies.scripted import ScriptedArc
+    from twoterm_cli.training import TrainingError, collect_demos, demo_episode
+    from twoterm_cli.workcells.env import Workcell
+
+    spec = load("second_policy")
+    seed = 1_000_000  # a successful arc demo (kept in bc_bowl_arc.npz)
+    d = collect_demos(spec, 1, seed_start=seed, workers=1)
+    wc = Workcell(spec, backend="lean")
+    try:
+        ok, x, y = demo_episode(wc, ScriptedArc(), seed)  # the arc policy, not the default one
+    finally:
+        wc.close()
+    assert ok and d.seeds == [seed]
+    np.testing.assert_array_equal(d.obs, x)
+    np.testing.assert_array_equal(d.act, y)
+    other = _edited(tmp_path, 'policy = "scripted"', f'policy = "bc:{CKPT_DIR / "bc_can.npz"}"', "learned")
+    with pytest.raises(TrainingError, match="demos come from its own scripted policy"):
+        collect_demos(load(str(other)), 1, workers=1)
+
+
+def test_show_prints_the_command_that_rebuilds_the_checkpoint():
+    from twoterm_cli.training import train_command
+
+    cmd = train_command(load_checkpoint(CKPT_DIR / "bc_bowl_arc.npz").meta)
+    assert cmd.startswith("twoterm policy train --workcell second_policy --demos 200 --epochs 60 --seed 0 "
+                          "--hidden 256,256 --chunk 10 --out ")
+    r = CliRunner().invoke(app, ["policy", "show", str(CKPT_DIR / "bc_bowl_arc.npz"), "--json"])
+    assert r.exit_code == 0 and json.loads(r.output)["demo_policy"] == "scripted_arc"
