@@ -53,6 +53,8 @@ def _edited(tmp_path, **repl):
 
 def test_layout_warnings(tmp_path):
     assert layout_warnings(load("frontier_bench")) == []
+    # Beside the pick spot, the case 49 mm from it: the carton stands clear of the module (no warning).
+    assert layout_warnings(load("fixed_bench_72")) == []
     under = _edited(tmp_path, **{"center_mm = [5, 0]": "center_mm = [-20, 200]"})
     assert any("from the place spot" in w for w in layout_warnings(under))
     far = _edited(tmp_path, **{"center_mm = [5, 0]": "center_mm = [450, 500]"})
