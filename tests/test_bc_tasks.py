@@ -51,8 +51,16 @@ def test_plain_bc_resolves_by_task_not_by_module(workcell, expected):
 
 
 def test_every_builtin_workcell_has_a_checkpoint():
+    # The home-built workcells (the paper protocol's): each task has a shipped clone.
     for name in builtin_names():
-        assert checkpoint_file(load(name)).endswith(".npz")
+        if not name.startswith("libero_"):
+            assert checkpoint_file(load(name)).endswith(".npz")
+
+
+def test_a_libero_workcell_has_no_shipped_checkpoint_and_says_so():
+    # No BC clone ships for the LIBERO tasks yet: --policy bc there is one line naming the workcell and how to train one.
+    with pytest.raises(PolicyError, match=r"no shipped BC checkpoint for workcell 'libero_frontier_bench'.*twoterm policy train"):
+        checkpoint_file(load("libero_frontier_bench"))
 
 
 def test_an_explicit_path_wins(tmp_path):

@@ -67,9 +67,12 @@ def _dump(db) -> dict:
 def _report(d: Path) -> dict:
     files = {}
     for p in sorted(d.iterdir()):
+        if p.name == "provenance.json":  # a resumed study has one run row per invocation, each with its provenance
+            continue
         data = p.read_bytes()
-        if p.name == "index.html":  # the page names the run that wrote it; the rest must match byte for byte
+        if p.name == "index.html":  # the page names the run that wrote it and lists the runs; the rest must match byte for byte
             data = re.sub(rb"\(run \d+\)", b"(run N)", data)
+            data = re.sub(rb'<section id="provenance">.*?</section>', b"", data, flags=re.S)
         files[p.name] = hashlib.sha256(data).hexdigest()
     return files
 

@@ -193,8 +193,23 @@ class TwotermGroup(TyperGroup):
         sys.exit(rv if isinstance(rv, int) else 0)
 
 
+#: Set by the SIGINT handler :func:`run` installs: a Ctrl-C that arrives while a C extension is being
+#: imported (a command's lazy import of numpy, matplotlib, MuJoCo) surfaces as that import's
+#: ImportError, not as KeyboardInterrupt; this tells it apart from a bug.
+SIGINT_SEEN = {"on": False}
+
+
+def _on_sigint(signum, frame) -> None:
+    SIGINT_SEEN["on"] = True
+    raise KeyboardInterrupt
+
+
 def run(app) -> None:
     """Run ``app`` as the console script: every ending is an exit status and at most one line on stderr."""
+    import signal
+
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not where SIGINT is ignored (a background job)
+        signal.signal(signal.SIGINT, _on_sigint)
     try:
         try:
             app()
@@ -213,8 +228,14 @@ def run(app) -> None:
         if _broken_pipe(exc):
             _quiet_pipe()
             code = BROKEN_PIPE_EXIT
+        elif SIGINT_SEEN["on"]:  # Ctrl-C, turned into another exception on its way up
+            _say_interrupted()
+            code = 130
         else:
             code = _bug(exc)
+    # The command is over: a Ctrl-C during the interpreter's teardown (flushing, atexit) would otherwise end the
+    # process by SIGINT itself (exit -2) with a traceback, after the command already gave its answer.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     sys.exit(code)
 
 
