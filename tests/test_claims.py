@@ -198,3 +198,13 @@ def test_claims_command_refuses_an_empty_database_and_an_absent_policy_group(tmp
     assert r.exit_code == 2 and "no finished episodes" in r.output
     r = CliRunner().invoke(app, ["claims", "paper", "--db", str(db[0]), "--policy", "bc"])
     assert r.exit_code == 2 and "has scripted" in r.output
+
+
+@pytest.mark.parametrize("nested", ["x = " + "[" * 5000 + "]" * 5000, "x = " + "[" * 20 + "]" * 20])
+def test_a_claims_file_nested_too_deep_is_one_line(tmp_path, nested):
+    # Claims files go through the same TOML reading as workcell and study files (RecursionError before).
+    path = tmp_path / "deep.toml"
+    path.write_text(nested + "\n")
+    with pytest.raises(ClaimsError) as exc:
+        load_claims(str(path))
+    assert str(exc.value).startswith(f"{path}: ") and "nested" in str(exc.value) and "\n" not in str(exc.value)

@@ -36,7 +36,6 @@ The verdict is a report, never a target.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,7 +46,7 @@ from ..filter.registry import FALLBACKS, PREDICATES, fallback as fallback_entry
 from ..stats import paired, wilson
 from .analyses import matched_hazard, pooled
 from .data import ArmData
-from ..workcells.spec import read_text
+from ..workcells.spec import loads_toml, read_text
 from .tables import TableData, _condition, mm, one_reference
 
 STATISTICS = ("rate", "difference", "intervention_ratio", "contact_free_share", "no_direction_share")
@@ -320,12 +319,11 @@ def load_claims(name_or_path: str) -> ClaimSet:
             raise ClaimsError(f"{s}: neither a built-in claims name ({', '.join(builtin_claims())}) nor a file"
                               + suggest(s, builtin_claims()))
     try:
-        data = tomllib.loads(read_text(path))
+        text = read_text(path)
     except TwotermError as exc:  # unreadable, or not text
         raise ClaimsError(f"{source}: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ClaimsError(f"{source}: not valid TOML: {exc}") from None
-    return parse_claims(data, source)
+    # The parse workcell and study files go through: invalid TOML, and nesting too deep, are one line.
+    return parse_claims(loads_toml(text, source, ClaimsError), source)
 
 
 # -- evaluation -------------------------------------------------------------------------------------------------
