@@ -23,7 +23,16 @@ class PolicyError(PolicyFailure):
 
 @runtime_checkable
 class Policy(Protocol):
-    """What the episode loop asks of a policy."""
+    """What the episode loop asks of a policy.
+
+    Two optional members, read by ``episodes.start_episode`` where present:
+    ``bind(spec)``, called with the workcell spec before each reset (a policy
+    whose defaults come from the scene: OpenVLA takes a LIBERO workcell's
+    suite, unnorm key and task language), and ``step_budget`` (int or None),
+    a cap on the episode's steps below the workcell's (the LIBERO suite's
+    budget). Both follow from the workcell and the policy, so an arm's
+    identity already decides them.
+    """
 
     name: str
     needs_image: bool  # the workcell renders the agentview camera only for policies that need it
