@@ -243,7 +243,7 @@ def trace_figure(traces: list[EpisodeTrace], allowance_m: float, width_in: float
     fig.legend(handles, labels, loc="upper left", bbox_to_anchor=(0.91, 0.88), fontsize=7, frameon=True)
     names = "\n".join(f"arm {tr.arm_id}: {filter_label(ArmData(tr.arm_id, tr.arm, {}))} "
                        f"({'task done' if tr.success else 'task not done'})" for tr in traces)
-    fig.suptitle(f"{base.arm.workcell}, {policy_label(base.arm.policy)} policy, seed {base.seed}\n{names}", fontsize=9,
+    fig.suptitle(f"{base.arm.workcell}, {policy_label(base.arm.policy, base.arm.workcell)} policy, seed {base.seed}\n{names}", fontsize=9,
                  x=0.5, y=0.995, va="top")
     fig.subplots_adjust(left=0.11, right=0.9, top=1 - (0.32 + 0.16 * len(traces)) / fig.get_figheight(), bottom=0.09)
     return fig

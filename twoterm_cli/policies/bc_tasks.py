@@ -60,6 +60,21 @@ def checkpoint_file(spec) -> str:
     return hit[1]
 
 
+def clone_label(spec) -> str:
+    """Return the display label of the shipped clone ``--policy bc`` means on workcell ``spec``; PolicyError if none.
+
+    It names the clone's own task (its training workcell's payload and demo
+    policy), e.g. "BC clone of carton (scripted demos)", so a table of a bench
+    run on the carton's clone says so. A display label only: an arm's
+    identity holds the checkpoint's digest, never this text.
+    """
+    from ..workcells.spec import load
+
+    trained_on = {f: w for w, f in SHIPPED}[checkpoint_file(spec)]
+    t = load(trained_on)
+    return f"BC clone of {t.payload} ({t.policy} demos)"
+
+
 def checkpoint_for(spec) -> str:
     """Return the path of the shipped checkpoint for workcell ``spec``'s task; PolicyError if none is shipped."""
     from .._resources import policy_checkpoints_dir

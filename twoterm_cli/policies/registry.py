@@ -33,6 +33,7 @@ class PolicyEntry:
     options: tuple[str, ...] = ()  # the policy options (CLI) it takes
     default_path: Callable[..., str] | None = None  # default_path(spec or None): the shipped checkpoint its plain name means
     digest: Callable[[str], str] | None = None  # digest(path); default: checkpoint_digest of the file(s)
+    shipped_label: Callable[..., str] | None = None  # shipped_label(spec): the label of the checkpoint default_path(spec) means
 
 
 def _scripted(path=None, **_):
@@ -82,6 +83,12 @@ def _bc_default(spec=None):
     return checkpoint_for(spec)
 
 
+def _bc_label(spec):
+    from .bc_tasks import clone_label
+
+    return clone_label(spec)
+
+
 def _bc_digest(path):
     from .bc import bc_digest
 
@@ -94,7 +101,7 @@ POLICIES: dict[str, PolicyEntry] = {e.name: e for e in (
     PolicyEntry("openvla", "OpenVLA", _openvla, _openvla_check, needs_image=True, checkpoint=True,
                 options=("unnorm_key", "instruction", "trust_remote_code", "center_crop", "device")),
     PolicyEntry("bc", "BC (scripted demos)", _bc, _bc_check, checkpoint=True, default_path=_bc_default,
-                digest=_bc_digest),
+                digest=_bc_digest, shipped_label=_bc_label),
 )}
 
 
@@ -157,11 +164,27 @@ def policy_digest(name: str, spec=None) -> str:
     return e.digest(path) if e.digest is not None else checkpoint_digest(path)
 
 
-def label(name: str) -> str:
-    """Return the display label of a stored policy name."""
+def label(name: str, workcell: str | None = None) -> str:
+    """Return the display label of a stored policy name (on ``workcell``, a name or path, when given).
+
+    With the workcell, a plain checkpoint name is labelled by the shipped
+    checkpoint it meant there (``bc`` on multi_module: "BC clone of carton
+    (scripted demos)"); without it, or if the workcell no longer loads, by
+    the kind's generic label. Labels are display only, never identity.
+    """
     try:
         e, path = resolve(name)
     except PolicyError:
         return name
     explicit = path and ":" in str(name)  # a shipped checkpoint named by its plain name needs no file name
-    return f"{e.label} ({Path(path).name})" if explicit else e.label
+    if explicit:
+        return f"{e.label} ({Path(path).name})"
+    if workcell is not None and e.shipped_label is not None:
+        from ..errors import TwotermError
+        from ..workcells.spec import load
+
+        try:
+            return e.shipped_label(load(workcell))
+        except (TwotermError, OSError):  # a workcell file gone or changed since the run: the generic label
+            pass
+    return e.label

@@ -98,7 +98,7 @@ ARM_COLUMN_TYPES: dict[str, str] = {
 def arm_columns(arm_id: int, c: ArmConfig) -> dict:
     """Return an arm's export columns: its labels as the report writes them, then every stored parameter."""
     row = {
-        "arm_id": arm_id, "arm_label": filter_label(ArmData(arm_id, c, {})), "policy_label": policy_label(c.policy),
+        "arm_id": arm_id, "arm_label": filter_label(ArmData(arm_id, c, {})), "policy_label": policy_label(c.policy, c.workcell),
         "workcell": c.workcell, "condition": _condition(c), "config_hash": c.config_hash,
         "predicate": c.predicate, "margin_mm": _mm(c.margin_m), "floor_mm": _mm(c.floor_m), "fallback": c.fallback,
     }

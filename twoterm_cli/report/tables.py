@@ -90,7 +90,7 @@ def dropped_notes(arms: list[ArmData], seeds: set[int]) -> list[str]:
 
 def _notes(workcell: str, policy: str, allowance_m: float, arms: list[ArmData], seeds: set[int], extra: str = "") -> list[str]:
     """Return a comparison table's notes: context, dropped seeds, how to read p (b/c) and MDD, and any power warning."""
-    out = [f"workcell: {workcell}", f"policy: {policy_label(policy)}", f"hazard allowance: {mm(allowance_m)} mm", f"matched episodes: {len(seeds)}"]
+    out = [f"workcell: {workcell}", f"policy: {policy_label(policy, workcell)}", f"hazard allowance: {mm(allowance_m)} mm", f"matched episodes: {len(seeds)}"]
     out += dropped_notes(arms, seeds) + ([extra] if extra else []) + [MDD_NOTE]
     warn = power_note(len(seeds))
     if warn:
@@ -288,7 +288,7 @@ def reach_table(arms: list[ArmData], allowance_m: float) -> TableData:
                      "pair_mm": pair, "height_mm": height, **_rates_record(a, allowance_m),
                      "contact_free_share": None if cf != cf else cf, "tightest_clearance_mm": None if t is None else t * 1000,
                      "errors": a.errors})
-        rows.append([a.config.workcell, conductor, pair, height, policy_label(a.config.policy), str(a.n), rate(a.success_rate()),
+        rows.append([a.config.workcell, conductor, pair, height, policy_label(a.config.policy, a.config.workcell), str(a.n), rate(a.success_rate()),
                      rate(a.hazard_rate(allowance_m)), pct(cf), shown])
     counts = sorted({a.n for a in unfiltered})
     notes = [f"workcells: {', '.join(sorted({a.config.workcell for a in unfiltered}))}",
