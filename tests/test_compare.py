@@ -260,3 +260,35 @@ def test_git_commit_is_the_checkouts_head_dirty_when_tracked_files_changed(tmp_p
     plain = tmp_path / "plain"
     plain.mkdir()
     assert git_commit(plain) == "unknown"
+
+
+def test_a_slim_copy_keeps_every_episode_and_compares_episode_by_episode(dbs, tmp_path):
+    slim = tmp_path / "slim.db"
+    code, out = _cli("db", "slim", slim, "--db", dbs / "a.db")
+    assert code == 0 and "steps and step_clearances left out" in out, out
+    full, thin = sqlite3.connect(dbs / "a.db"), sqlite3.connect(slim)
+    for table in ("runs", "arms", "episodes", "predicate_activations"):
+        # Every row, ids included: arm and run ids in the slim file are the original's.
+        assert full.execute(f"SELECT * FROM {table} ORDER BY 1, 2, 3").fetchall() == \
+            thin.execute(f"SELECT * FROM {table} ORDER BY 1, 2, 3").fetchall(), table
+    assert thin.execute("SELECT COUNT(*) FROM steps").fetchone() == (0,)
+    assert thin.execute("PRAGMA journal_mode").fetchone() == ("delete",)  # one self-contained file
+    whole = tmp_path / "whole.db"
+    _copy(dbs / "a.db", whole)  # the WAL included
+    assert slim.stat().st_size < whole.stat().st_size / 3
+    full.close()
+    thin.close()
+    ag = compare_databases(dbs / "a.db", slim)
+    assert ag.identical and ag.not_compared == ("steps (none stored in B)", "step_clearances (none stored in B)")
+    code, out = _cli("compare", slim, dbs / "a.db")
+    assert code == 0 and "not compared: steps (none stored in A)" in out
+    # An episode-level difference is still seen against the slim copy: outcomes are what it keeps.
+    ag = compare_databases(slim, dbs / "cap150.db")
+    assert all(r.verdict == "outcomes differ" for r in ag.arms)
+    # Bad input: an existing target is never overwritten; an outdated source is named.
+    code, out = _cli("db", "slim", slim, "--db", dbs / "a.db")
+    assert code == 2 and out.startswith("error: ") and "exists" in out and len(out.strip().splitlines()) == 1
+    old = tmp_path / "old.db"
+    shutil.copy(HERE / "fixtures" / "twoterm_rev0004.db", old)
+    code, out = _cli("db", "slim", tmp_path / "x.db", "--db", old)
+    assert code == 2 and "twoterm db upgrade" in out and not (tmp_path / "x.db").exists()

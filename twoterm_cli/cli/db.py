@@ -55,6 +55,24 @@ def info(db: DbOption = None) -> None:
     _print_provenance(d.provenance)
 
 
+@app.command()
+@handles_errors
+def slim(
+    out_path: Annotated[str, typer.Argument(metavar="OUT.db", help="The new SQLite file (must not exist).")],
+    db: DbOption = None,
+) -> None:
+    """Write a slim copy of the database (runs, arms, episodes, activations; no per-step rows) to publish beside a report.
+
+    `twoterm compare` checks a run against the slim copy episode by episode; the
+    step-level tables are compared only where both databases store them.
+    """
+    from ..store.slim import LEFT_OUT, slim_copy
+
+    done = slim_copy(app_db(db), out_path)
+    counts = ", ".join(f"{n} {t}" for t, n in done.rows.items())
+    say(f"{done.target}: {counts} ({done.bytes / 1e6:.1f} MB); {' and '.join(LEFT_OUT)} left out")
+
+
 def _print_provenance(groups) -> None:
     # One block per build (what can change a number); the runs' executor and workers beside their ids.
     if not groups:

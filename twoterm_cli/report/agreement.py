@@ -128,6 +128,8 @@ class Agreement:
     provenance_a: tuple = ()  # (Provenance, run ids) per build, as db info lists them
     provenance_b: tuple = ()
     test: str = ""
+    #: Step-level tables one database stores no row of at all (a slim copy, `twoterm db slim`): not compared.
+    not_compared: tuple[str, ...] = ()
 
     @property
     def identical(self) -> bool:
@@ -177,13 +179,19 @@ def compare_databases(db_a: str | os.PathLike, db_b: str | os.PathLike, allowanc
                 raise NoCommonArms(f"no arm is in both databases{what} (A: {len(keep_a)} arms, B: {len(keep_b)}); "
                                    "arms match by their whole identity (workcell content, policy, step cap, filter, "
                                    "simulation version)")
-            results = [_compare_arm(ca, cb, arms_a[by_hash_a[h]], arms_b[by_hash_b[h]], allowance_m) for h in both]
+            # A slim copy (`twoterm db slim`) stores no step-level row at all: those tables are compared only
+            # where both sides have them, and the comparison says which were left out.
+            lacking = {t: [n for n, c in (("A", ca), ("B", cb)) if not _has_rows(c, t)] for t, _, _ in _TABLES}
+            tables = tuple(x for x in _TABLES if len(lacking[x[0]]) != 1)
+            skipped = tuple(f"{t} (none stored in {side[0]})" for t, side in lacking.items() if len(side) == 1)
+            results = [_compare_arm(ca, cb, arms_a[by_hash_a[h]], arms_b[by_hash_b[h]], allowance_m, tables)
+                       for h in both]
             prov_a, prov_b = tuple(by_build(stored_provenance(ca))), tuple(by_build(stored_provenance(cb)))
     finally:
         ea.dispose()
         eb.dispose()
     return Agreement(display_url(database_url(db_a)), display_url(database_url(db_b)), allowance_m,
-                     tuple(_judge(results)), tuple(only), prov_a, prov_b, TEST)
+                     tuple(_judge(results)), tuple(only), prov_a, prov_b, TEST, skipped)
 
 
 def _open_pair(db_a, db_b) -> tuple[Engine, Engine]:
@@ -303,7 +311,13 @@ def _changed_columns(table: str, cols: list[str], ra: list, rb: list) -> set[str
     return {f"{table}.{c}" for x, y in zip(ra, rb) for c, u, v in zip(cols, x, y) if u != v}
 
 
-def _compare_arm(ca: Connection, cb: Connection, a: dict, b: dict, allowance_m: float) -> ArmAgreement:
+def _has_rows(conn: Connection, table: str) -> bool:
+    # The table names are the models' own, never user input.
+    return conn.execute(text(f"SELECT 1 FROM {table} LIMIT 1")).first() is not None
+
+
+def _compare_arm(ca: Connection, cb: Connection, a: dict, b: dict, allowance_m: float,
+                 tables: tuple = _TABLES) -> ArmAgreement:
     ep_a, ep_b = _episodes(ca, a["id"]), _episodes(cb, b["id"])
     common = set(ep_a) & set(ep_b)
     differ: set[int] = set()
@@ -312,7 +326,7 @@ def _compare_arm(ca: Connection, cb: Connection, a: dict, b: dict, allowance_m: 
         if ep_a[s] != ep_b[s]:
             differ.add(s)
             changed |= {f"episodes.{c}" for c, u, v in zip(_EPISODE_COLS, ep_a[s], ep_b[s]) if u != v}
-    for table, cols, key in _TABLES:
+    for table, cols, key in tables:
         for s, ra, rb in _differing(_grouped(ca, table, cols, key, a["id"]), _grouped(cb, table, cols, key, b["id"]), common):
             differ.add(s)
             changed |= _changed_columns(table, cols, ra, rb)
@@ -402,7 +416,8 @@ def summary(ag: Agreement) -> str:
     """Return one line: how many matched arms got each verdict, and how many arms are in one database only."""
     parts = [f"{n} {v}" for v, n in ag.counts().items() if n]
     lone = f"; {len(ag.only)} arms in one database only" if ag.only else ""
-    return f"{len(ag.arms)} matched arm{'s' if len(ag.arms) != 1 else ''}: " + ", ".join(parts) + lone
+    skipped = f"; not compared: {', '.join(ag.not_compared)}" if ag.not_compared else ""
+    return f"{len(ag.arms)} matched arm{'s' if len(ag.arms) != 1 else ''}: " + ", ".join(parts) + lone + skipped
 
 
 def to_markdown(ag: Agreement) -> str:
@@ -459,6 +474,7 @@ def to_json(ag: Agreement) -> str:
     """Return the whole comparison as JSON."""
     doc = {"a": ag.a, "b": ag.b, "allowance_mm": ag.allowance_m * 1000, "test": ag.test, "identical": ag.identical,
            "verdicts": ag.counts(), "arms": _records(ag), "only": [asdict(x) for x in ag.only],
+           "not_compared": list(ag.not_compared),
            "provenance": {"a": _prov_json(ag.provenance_a), "b": _prov_json(ag.provenance_b)}}
     return json.dumps(doc, indent=1) + "\n"
 
