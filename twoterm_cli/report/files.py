@@ -11,8 +11,9 @@ from pathlib import Path
 from ..errors import InputError, TwotermError
 from ..filter.registry import FALLBACKS, PREDICATES
 from .data import ArmData
-from .figure import (arms_dot_figure, clearance_figure, composite_sweep_figure, fallback_figure, frontier_arms,
-                     frontier_figure, noise_figure, occupancy_figure, off_frontier_arms, save, write_frontier)
+from .figure import (arms_dot_figure, clearance_figure, composite_sweep_figure, fallback_figure, figure_title,
+                     frontier_arms, frontier_figure, noise_figure, occupancy_figure, off_frontier_arms, save,
+                     write_frontier)
 from .html import Figure, Section, render
 from .provenance import ReportProvenance
 from .render import to_csv, to_latex, to_markdown
@@ -99,7 +100,10 @@ def _figures_for(t: TableData, every: list[ArmData], arms: list[ArmData], allowa
     groups = _group(arms)
     if t.key == "reach":
         base = [a for a in arms if not a.config.filtered and a.n]
-        if base:
+        # One workcell's unfiltered row alone would only repeat the first row of its frontier clearance figure.
+        repeats = len(base) == 1 and any(any(x is base[0] for x in g) and any(a.config.filtered for a in frontier_arms(g))
+                                         for g in groups.values())
+        if base and not repeats:
             add(clearance_figure("Tightest simultaneous clearance, unfiltered policy", base, allowance_m), "clearance_reach",
                 "Tightest simultaneous clearance per episode of the unfiltered policy, one row per workcell")
     elif t.key == "occupancy":
@@ -115,28 +119,28 @@ def _figures_for(t: TableData, every: list[ArmData], arms: list[ArmData], allowa
                     add(frontier_figure({f"{wc} ({pol})": fa}, allowance_m, error_bars), f"frontier_figure_{suffix}",
                         "Safety-utility frontier: task success against residual hazard, 95% Wilson intervals on both axes; "
                         "points labelled margin (margin/floor for the composite)")
-                    add(clearance_figure(f"Tightest simultaneous clearance on {wc}", fa, allowance_m),
+                    add(clearance_figure(figure_title("Tightest simultaneous clearance", fa, width=58), fa, allowance_m),
                         f"clearance_{suffix}", "Tightest simultaneous clearance per episode, one row per frontier arm")
                 off = off_frontier_arms(g)
                 if off:
-                    add(arms_dot_figure(f"Arms off the frontier on {wc} ({pol})", [a for a in g if not a.config.filtered] + off,
+                    add(arms_dot_figure("Arms off the frontier", [a for a in g if not a.config.filtered] + off,
                                         allowance_m), f"arms_figure_{suffix}",
                         "Success and hazard of the arms without a margin sweep (such as the contact monitor), "
                         "95% Wilson intervals, the unfiltered arm as the black star")
             elif t.key == f"fallback_{suffix}":
-                add(fallback_figure(f"Fallback strategies on {wc} ({pol})", [a for a in g if a.config.noise_kind == "none"],
+                add(fallback_figure("Fallback strategies", [a for a in g if a.config.noise_kind == "none"],
                                     allowance_m), f"fallback_figure_{suffix}",
                     "Success and hazard per fallback, grouped by predicate operating point, 95% Wilson intervals")
             elif t.key == f"composite_sweep_{suffix}":
                 sweep = [a for a in g if a.config.noise_kind == "none" and
                          (not a.config.filtered or (a.config.predicate == "composite" and a.config.fallback == "retreat"))]
                 seeds = set.intersection(*(set(a.episodes) for a in sweep)) if sweep else set()
-                add(composite_sweep_figure(f"Composite sweep on {wc} ({pol})", [a.restrict(seeds) for a in sweep], allowance_m),
+                add(composite_sweep_figure("Composite sweep", [a.restrict(seeds) for a in sweep], allowance_m),
                     f"composite_sweep_figure_{suffix}",
                     "The composite family as curves, one per span margin, from no floor (the conjunctive endpoint, "
                     "its marker) to floor = margin (the two-site endpoint, its marker); points labelled by floor")
             elif t.key == f"noise_{suffix}":
-                add(noise_figure(f"Sensing error on {wc} ({pol})", g, allowance_m), f"noise_figure_{suffix}",
+                add(noise_figure("Sensing error", g, allowance_m), f"noise_figure_{suffix}",
                     "Hazard against the standing bias's sigma, exact geometry at 0, 95% Wilson intervals")
     return figs
 
@@ -278,7 +282,7 @@ def _write_files(where: Path, out_dir: Path, tables: list[TableData], arms: list
             figs = _figures_for(t, shown, reference, allowance_m, where, error_bars, written)
             sections.append(Section(t, figs, files + [f.png.name for f in figs]))
         panels = frontier_panels(reference)
-        if panels:
+        if len(panels) > 1:  # one panel: frontier.png would be its frontier_figure_* again
             written += write_frontier({k: frontier_arms(v) for k, v in panels.items()}, allowance_m, where, error_bars)
         if provenance is not None:
             path = where / "provenance.json"
