@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 from twoterm_cli.arms import ArmConfig
 from twoterm_cli.cli import app
 from twoterm_cli.report import build_report, load_arms
-from twoterm_cli.report.figure import MIN_SPAN, _span, frontier_figure, frontier_series, off_frontier_arms, offsets
+from twoterm_cli.report.figure import MIN_SPAN, _span, coincident_groups, frontier_figure, frontier_series, off_frontier_arms
 from twoterm_cli.report.styles import predicate_style
 from twoterm_cli.report.render import to_csv, to_latex, to_markdown
 from twoterm_cli.report.tables import arms_table, fallback_tables
@@ -186,11 +186,9 @@ def test_styles_are_stable_and_cover_the_registry():
     assert predicate_style("unregistered_kind") == predicate_style("unregistered_kind")  # same grey each time
 
 
-def test_coincident_points_are_spread_and_the_rest_stay():
-    offs = offsets([(0.1, 0.5), (0.1, 0.5), (0.1005, 0.5), (0.4, 0.2)])
-    assert offs[3] == (0.0, 0.0)
-    xs = [o[0] for o in offs[:3]]
-    assert len(set(xs)) == 3 and sum(xs) == pytest.approx(0.0)
+def test_coincident_points_are_grouped_and_the_rest_stay_alone():
+    # Grouped, not moved: the figure draws a group nested at its exact rates (tests/test_figures.py).
+    assert coincident_groups([(0.1, 0.5), (0.1, 0.5), (0.1005, 0.5), (0.4, 0.2)]) == [[0, 1, 2], [3]]
 
 
 def test_axis_span_never_zooms_below_the_minimum():
@@ -207,7 +205,8 @@ def test_report_command_writes_files(synthetic_db, tmp_path):
     assert r.exit_code == 0, r.output
     assert "hazard allowance: 40 mm" in r.output
     names = {p.name for p in out.iterdir()}
-    assert {"reach.md", "reach.csv", "reach.tex", "frontier.png", "frontier.pdf"} <= names
+    assert {"reach.md", "reach.csv", "reach.tex", "frontier_figure_frontier_bench_scripted.png"} <= names
+    assert "frontier.png" not in names  # one workcell and policy: it would repeat frontier_figure_*
     assert any(n.startswith("fallback_") and n.endswith(".tex") for n in names)
     r = CliRunner().invoke(app, ["report", "--db", str(db), "--workcell", "nope"])
     assert r.exit_code == 2 and "no finished episodes" in r.output
@@ -448,7 +447,7 @@ def test_html_report_is_one_self_contained_page(tmp_path):
         assert part in front
     # Per-table files and PNG/PDF figures are written too.
     names = {p.name for p in out.iterdir()}
-    assert {"frontier.png", "frontier.pdf", "fallback_figure_frontier_bench_scripted.pdf", "arms_figure_frontier_bench_scripted.png",
+    assert {"frontier_figure_frontier_bench_scripted.pdf", "fallback_figure_frontier_bench_scripted.pdf", "arms_figure_frontier_bench_scripted.png",
             "noise_figure_frontier_bench_scripted.png", "occupancy_figure.png", "clearance_reach.png"} <= names
     assert {f"{k}.{s}" for k in keys for s in ("md", "csv", "tex")} <= names
 

@@ -53,13 +53,14 @@ def test_every_figure_written_is_named_in_the_paragraph(store, tmp_path):
     arms = load_arms(store)
     written = write_report(tmp_path, build_report(arms, 0.02), arms, 0.02)
     figures = {p.stem for p in written if p.suffix in (".png", ".pdf")}
-    assert "frontier" in figures and "frontier_figure_frontier_bench_scripted" in figures
-    for stem in figures:
+    assert "frontier_figure_frontier_bench_scripted" in figures
+    assert "frontier" not in figures and "clearance_reach" not in figures  # they would repeat another figure
+    for stem in figures | {"frontier", "clearance_reach"}:
         family = stem.removesuffix("_frontier_bench_scripted")
         named = f"`{family}_*`" if family != stem else f"`{stem}"
         assert named in para, stem
-    # The duplicate is said to be one: one workcell and policy give frontier.png the same figure as its own.
-    assert "`frontier.png`" in para and "same figure as its `frontier_figure_*`" in para
+    # The figures left out as repeats are said to be left out.
+    assert "`frontier.png`" in para and "not written where it would repeat" in para
     assert "`DIR/index.html`" in para and "index.html" in {p.name for p in written}
 
 

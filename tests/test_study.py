@@ -121,7 +121,7 @@ def test_small_study_end_to_end_into_a_report(tmp_path, short_wc):
     assert c.execute("SELECT command, status FROM runs").fetchall() == [("study", "finished")]
     names = {p.name for p in out.iterdir()}
     assert any(n.startswith("frontier_short") and n.endswith(".md") for n in names)
-    assert any(n.startswith("fallback_short") for n in names) and "frontier.png" in names
+    assert any(n.startswith("fallback_short") for n in names) and any(n.startswith("frontier_figure_short") for n in names)
     assert "index.html" in names  # the one-page report (tests/test_report.py checks its content)
     # The study ends with the paper's claims checked, and the page opens with them.
     assert "The paper's claims checked on this database (scripted policies)" in r.output
