@@ -198,8 +198,11 @@ def _point_labels(allpts: list[dict]) -> list[tuple[float, float, str, str, list
     for key, pts in by_series.items():
         for g in coincident_groups([(p["x"], p["y"]) for p in pts]):
             grp = [pts[i] for i in g]
-            texts = [p["label"].removesuffix(" mm") + ("*" if p["refined"] else "") for p in grp]
-            text = ", ".join(texts) + (" mm" if any(p["label"].endswith("mm") for p in grp) else "")
+            if len(grp) == 1:
+                text = grp[0]["label"] + ("*" if grp[0]["refined"] else "")  # "15 mm*", as the tables mark it
+            else:
+                texts = [p["label"].removesuffix(" mm") + ("*" if p["refined"] else "") for p in grp]
+                text = ", ".join(texts) + (" mm" if any(p["label"].endswith("mm") for p in grp) else "")
             out.append((grp[0]["x"], grp[0]["y"], text, predicate_style(grp[0]["predicate"]).color, grp))
     return out
 
@@ -258,7 +261,11 @@ def frontier_figure(groups: dict[str, list[ArmData]], allowance_m: float, error_
                         color=st.color, markeredgecolor="white" if key != "No filter" else "black", markeredgewidth=0.6,
                         label=legend)
             if key == "No filter":
-                size, z = 15, 3
+                # Under coincident filtered points the star grows so that its points still show around them.
+                under = max((k for i2, (_, k) in nested.items()
+                             if abs(allpts[i2]["x"] - p["x"]) < COINCIDENT and abs(allpts[i2]["y"] - p["y"]) < COINCIDENT),
+                            default=0)
+                size, z = 15 + 3.5 * under, 3
             else:
                 r, k = nested.get(i, (0, 1))
                 size, z = 7 + 3.5 * (k - 1 - r), 4 + r

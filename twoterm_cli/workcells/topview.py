@@ -71,7 +71,7 @@ def _inset(ax, spec: WorkcellSpec, g, m, mm: float) -> tuple[float, float, float
     angle = math.degrees(math.atan2(uy, ux))
     upright = (angle + 90) % 180 - 90  # text reads left to right, never upside down
     up = (-math.sin(math.radians(upright)), math.cos(math.radians(upright)))
-    tx, ty = cx + nx * (off + 0.03 * half), cy + ny * (off + 0.03 * half)
+    tx, ty = cx + nx * (off + 0.07 * half), cy + ny * (off + 0.07 * half)
     ax.text(tx, ty, f"2s = {gap:g} mm", fontsize=6.5, ha="center", va="bottom" if up[0] * nx + up[1] * ny > 0 else "top",
             rotation=upright, rotation_mode="anchor", zorder=6)
     # The yaw: the bench's x axis (dotted) and the module's terminal axis, an arc between them.
