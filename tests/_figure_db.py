@@ -1,6 +1,7 @@
 """A synthetic store shaped like the paper's frontier bench: crowded labels, coincident points, every fallback."""
 
 from twoterm_cli.arms import ArmConfig
+from twoterm_cli.report.layout import data_outside_axes, rates_outside, text_overlaps
 from twoterm_cli.store import open_store
 
 from _synthetic import synthetic_record
@@ -39,3 +40,26 @@ def figure_db(path, spec=FRONTIER, n=N):
             store.record(run, arm, synthetic_record(seed, steps=12, tightest=tight, success=seed < ks,
                                                     interventions=2 if fb else 0))
     return store
+
+
+def checked_save(monkeypatch, seen):
+    """Patch the report's save so that every figure it writes is checked first."""
+    from twoterm_cli.report import files
+
+    real = files.save
+
+    def check(fig, stem, pdf=True):
+        name = stem.name
+        assert text_overlaps(fig) == [], name
+        for ax in fig.axes:
+            assert data_outside_axes(ax) == [], name
+        if name.startswith(("frontier", "composite_sweep")):
+            assert all(rates_outside(ax) == [] for ax in fig.axes), name
+        if name.startswith(("fallback_figure", "noise_figure")):
+            assert all(rates_outside(ax, "y") == [] for ax in fig.axes), name
+        if name.startswith("arms_figure"):
+            assert all(rates_outside(ax, "x") == [] for ax in fig.axes), name
+        seen.append(name)
+        return real(fig, stem, pdf)
+
+    monkeypatch.setattr(files, "save", check)

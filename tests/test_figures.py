@@ -10,7 +10,7 @@ from twoterm_cli.report.figure import (COLUMN_IN, INTERVAL_NOTE, clearance_figur
                                        frontier_arms, frontier_figure, frontier_series)
 from twoterm_cli.report.layout import Label, data_outside_axes, place_labels, rates_outside, text_box, text_overlaps
 
-from _figure_db import N, WC, figure_db
+from _figure_db import N, WC, checked_save, figure_db
 from _synthetic import synthetic_record
 
 
@@ -141,29 +141,6 @@ def test_composite_sweep_labels_are_joined_and_clear(arms):
     assert text_overlaps(fig) == [] and data_outside_axes(ax) == [] and rates_outside(ax) == []
 
 
-def _checked_save(monkeypatch, seen):
-    """Patch the report's save so that every figure it writes is checked first."""
-    from twoterm_cli.report import files
-
-    real = files.save
-
-    def check(fig, stem, pdf=True):
-        name = stem.name
-        assert text_overlaps(fig) == [], name
-        for ax in fig.axes:
-            assert data_outside_axes(ax) == [], name
-        if name.startswith(("frontier", "composite_sweep")):
-            assert all(rates_outside(ax) == [] for ax in fig.axes), name
-        if name.startswith(("fallback_figure", "noise_figure")):
-            assert all(rates_outside(ax, "y") == [] for ax in fig.axes), name
-        if name.startswith("arms_figure"):
-            assert all(rates_outside(ax, "x") == [] for ax in fig.axes), name
-        seen.append(name)
-        return real(fig, stem, pdf)
-
-    monkeypatch.setattr(files, "save", check)
-
-
 def test_every_report_figure_passes_the_checks_and_none_repeats_another(tmp_path, monkeypatch):
     from twoterm_cli.report.files import write_report
 
@@ -178,7 +155,7 @@ def test_every_report_figure_passes_the_checks_and_none_repeats_another(tmp_path
                                                     success=seed < 30, interventions=1))
     arms = load_arms(store)
     seen: list[str] = []
-    _checked_save(monkeypatch, seen)
+    checked_save(monkeypatch, seen)
     written = {p.name for p in write_report(tmp_path / "rep", build_report(arms, 0.02), arms, 0.02)}
     assert {"frontier_figure_frontier_bench_scripted", "clearance_frontier_bench_scripted",
             "fallback_figure_frontier_bench_scripted", "noise_figure_frontier_bench_scripted",
@@ -200,7 +177,7 @@ def test_a_second_workcell_brings_back_the_combined_figures(tmp_path, monkeypatc
                                                     interventions=1 if cfg.filtered else 0))
     arms = load_arms(store)
     seen: list[str] = []
-    _checked_save(monkeypatch, seen)
+    checked_save(monkeypatch, seen)
     written = {p.name for p in write_report(tmp_path / "rep", build_report(arms, 0.02), arms, 0.02)}
     assert {"frontier.png", "frontier.pdf", "clearance_reach.png"} <= written
     assert "clearance_reach" in seen

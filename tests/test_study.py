@@ -109,7 +109,11 @@ def test_paper_protocol_covers_every_table_and_figure():
     assert "shared between experiments" in r.output
 
 
-def test_small_study_end_to_end_into_a_report(tmp_path, short_wc):
+def test_small_study_end_to_end_into_a_report(tmp_path, short_wc, monkeypatch):
+    from _figure_db import checked_save
+
+    figures: list[str] = []
+    checked_save(monkeypatch, figures)  # every figure of this real run: no text over text, data inside the axes
     proto = _write(tmp_path, SMALL.format(wc=short_wc))
     db, out = tmp_path / "s.db", tmp_path / "rep"
     args = ["study", proto, "--db", str(db), "--out", str(out), "-j", "1", "-q"]
@@ -123,6 +127,7 @@ def test_small_study_end_to_end_into_a_report(tmp_path, short_wc):
     assert any(n.startswith("frontier_short") and n.endswith(".md") for n in names)
     assert any(n.startswith("fallback_short") for n in names) and any(n.startswith("frontier_figure_short") for n in names)
     assert "index.html" in names  # the one-page report (tests/test_report.py checks its content)
+    assert any(f.startswith("frontier_figure_short") for f in figures) and any(f.startswith("fallback_figure") for f in figures)
     # The study ends with the paper's claims checked, and the page opens with them.
     assert "The paper's claims checked on this database (scripted policies)" in r.output
     assert r.output.rindex("claims checked") > r.output.rindex("Predicate-margin frontier")

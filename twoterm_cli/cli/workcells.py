@@ -65,7 +65,7 @@ def _derived(s: wspec.WorkcellSpec) -> dict:
 def show(
     name: Annotated[str, typer.Argument(help="A built-in workcell name or a path to a workcell TOML file.")],
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table (fields: docs/workcells.md).")] = False,
-    png: Annotated[Optional[Path], typer.Option("--png", metavar="FILE", help="Also draw a top view (bench, route, pick, place, modules, dimensions) into FILE.")] = None,
+    png: Annotated[Optional[Path], typer.Option("--png", metavar="FILE", help="Also draw a top view (bench, route, pick, place, modules; a zoomed inset per module with its gap and yaw; a legend) into FILE.")] = None,
 ) -> None:
     """Print a workcell's resolved parameters (millimetres, degrees) and its derived geometry, after validation.
 

@@ -578,7 +578,7 @@ def arms_dot_figure(title: str, arms: list[ArmData], allowance_m: float):
     plt = _plt()
     base = next((a for a in arms if not a.config.filtered and a.n), None)
     shown = ([base] if base else []) + [a for a in arms if a.config.filtered]
-    fig, axes = plt.subplots(1, 2, figsize=(9.0, 1.2 + 0.35 * len(shown)), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 2.1 + 0.35 * len(shown)), sharey=True)
     for ax, what in zip(axes, ("success", "hazard")):
         for i, a in enumerate(shown):
             k = sum(e.success for e in a.episodes.values()) if what == "success" else \
@@ -592,7 +592,7 @@ def arms_dot_figure(title: str, arms: list[ArmData], allowance_m: float):
         ax.set_xlabel("Task success rate" if what == "success" else f"Hazard rate (allowance {mm(allowance_m)} mm)")
         ax.grid(alpha=0.3, axis="x")
     axes[0].set_yticks(range(len(shown)))
-    axes[0].set_yticklabels([f"{_arm_text(a)} (n = {a.n})" for a in shown], fontsize=7)
+    axes[0].set_yticklabels([f"{_arm_text(a, workcell=False)} (n = {a.n})" for a in shown], fontsize=7)
     fig.suptitle(figure_title(title, arms, width=100), fontsize=9)
     fig.supxlabel(INTERVAL_NOTE, fontsize=7, color="dimgray")
     fig.tight_layout()
