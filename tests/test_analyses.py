@@ -160,7 +160,7 @@ def test_baselines_at_matched_hazard_pooled_over_fixed_benches(fixed_db):
     assert (h.b, h.c, h.both) == (0, 1, 2)
     row = next(r for r in base.rows if r[0] == "Single-terminal")
     lo, hi = _newcombe10(2, 1, 0, 17)
-    assert row[base.columns.index("d [95% CI]", 8)] == f"{1 / 20:+.3f} [{lo:+.3f}, {hi:+.3f}]"
+    assert row[base.columns.index("d [95% CI]", 9)] == f"{1 / 20:+.3f} [{lo:+.3f}, {hi:+.3f}]"
     assert ("midpoint", "matched") in by and by[("midpoint", "matched")]["intervention"] == pytest.approx(9 / 20)
     assert any("Single-terminal: 10 mm hazard 0.300, 20 mm hazard 0.150 (matched: 20 mm)" in n for n in base.notes)
     assert any("fixed_bench_38, fixed_bench_72 (pooled)" in n for n in base.notes)

@@ -34,13 +34,18 @@ def mcnemar_exact(b: int, c: int) -> float:
 
 
 def wilson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
-    """Return the Wilson score interval (low, high) for k successes in n trials."""
+    """Return the Wilson score interval (low, high) for k successes in n trials.
+
+    At k = 0 the low bound is exactly 0 and at k = n the high bound exactly 1
+    (the score interval's closed form); statsmodels' arithmetic leaves a few
+    1e-17 there, which a CSV would print as 2.8e-17.
+    """
     if n <= 0:
         return (0.0, 1.0)
     from statsmodels.stats.proportion import proportion_confint
 
     lo, hi = proportion_confint(k, n, alpha=1 - level, method="wilson")
-    return float(lo), float(hi)
+    return (0.0 if k <= 0 else float(lo)), (1.0 if k >= n else float(hi))
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,8 @@ from ..stats import Paired, matched_episodes_needed, min_detectable_difference, 
 
 POWER = 0.8
 ALPHA = 0.05
+#: The MDD of a comparison on which no difference is detectable at all (a value, distinct from "not applicable").
+MDD_NONE = "none"
 #: A difference every table is checked against: when n cannot reach it at all, the table says so.
 CHECK_DIFFERENCE = 0.1
 
@@ -62,14 +64,19 @@ class Comparison:
     def mdd(self) -> float | None:
         return mdd(self.result.pairs, self.result.b + self.result.c)
 
-    def p_cell(self) -> str:
-        """Return "p (b/c)" for the tables."""
+    def p_cell(self, row_n: int | None = None) -> str:
+        """Return "p (b/c)" for the tables; with the pairs appended when they are not the row's ``row_n``."""
         r = self.result
-        return f"{pval(r.p)} ({r.b}/{r.c})"
+        if not r.pairs:
+            return "no shared seed"
+        n = "" if row_n is None or row_n == r.pairs else f"; n = {r.pairs}"
+        return f"{pval(r.p)} ({r.b}/{r.c}{n})"
 
     def mdd_cell(self) -> str:
+        if not self.result.pairs:
+            return "--"
         m = self.mdd
-        return "none" if m is None else f"{m:.3f}"
+        return MDD_NONE if m is None else f"{m:.3f}"
 
     @property
     def interval(self) -> tuple[float, float] | None:
@@ -84,11 +91,21 @@ class Comparison:
         return f"{signed(self.result.difference)} [{signed(ci[0])}, {signed(ci[1])}]"
 
     def record(self, name: str) -> dict:
-        """Return the CSV columns p_, b_, c_, mdd_, d_, d_lo_, d_hi_<name>."""
+        """Return the CSV columns n_, p_, b_, c_, mdd_, d_, d_lo_, d_hi_<name>.
+
+        ``n_<name>``: the pairs this comparison used (every seed its two arms
+        share). ``mdd_<name>`` is a number, "none" (:data:`MDD_NONE`: on these
+        pairs no difference is detectable at the observed discordance), or
+        empty where it does not apply (no comparison, or no shared seed).
+        """
         r = self.result
+        if not r.pairs:
+            return {**empty_record(name), f"n_{name}": 0}
         ci = self.interval or (None, None)
-        return {f"p_{name}": r.p, f"b_{name}": r.b, f"c_{name}": r.c, f"mdd_{name}": self.mdd,
-                f"d_{name}": r.difference if r.pairs else None, f"d_lo_{name}": ci[0], f"d_hi_{name}": ci[1]}
+        m = self.mdd
+        return {f"n_{name}": r.pairs, f"p_{name}": r.p, f"b_{name}": r.b, f"c_{name}": r.c,
+                f"mdd_{name}": MDD_NONE if m is None else m,
+                f"d_{name}": r.difference, f"d_lo_{name}": ci[0], f"d_hi_{name}": ci[1]}
 
 
 def compare(ref: Mapping[int, bool] | None, arm: Mapping[int, bool]) -> Comparison | None:
@@ -96,9 +113,12 @@ def compare(ref: Mapping[int, bool] | None, arm: Mapping[int, bool]) -> Comparis
     return None if ref is None else Comparison(paired(ref, arm))
 
 
-def cells(c: Comparison | None) -> list[str]:
-    """Return the three cells of a comparison (p with b/c, MDD, difference with its interval); "--" for none."""
-    return ["--", "--", "--"] if c is None else [c.p_cell(), c.mdd_cell(), c.diff_cell()]
+def cells(c: Comparison | None, row_n: int | None = None) -> list[str]:
+    """Return the three cells of a comparison (p with b/c, MDD, difference with its interval); "--" for none.
+
+    ``row_n``: the row's n; a comparison on another number of pairs says its own in the p cell.
+    """
+    return ["--", "--", "--"] if c is None else [c.p_cell(row_n), c.mdd_cell(), c.diff_cell()]
 
 
 def columns(what: str, mdd: str = "MDD", diff: str = "d") -> list[str]:
@@ -107,7 +127,7 @@ def columns(what: str, mdd: str = "MDD", diff: str = "d") -> list[str]:
 
 
 def empty_record(name: str) -> dict:
-    return {f"p_{name}": None, f"b_{name}": None, f"c_{name}": None, f"mdd_{name}": None,
+    return {f"n_{name}": None, f"p_{name}": None, f"b_{name}": None, f"c_{name}": None, f"mdd_{name}": None,
             f"d_{name}": None, f"d_lo_{name}": None, f"d_hi_{name}": None}
 
 
@@ -122,10 +142,11 @@ def outcome(name: str, k: int, n: int) -> dict:
 
 
 MDD_NOTE = ("p (b/c): McNemar exact p and the discordant pairs, b where only the reference had the outcome, c where only "
-            "this arm did; MDD: smallest difference detectable with 80% power on these n pairs at the observed "
-            "discordance (b + c)/n (none: no difference is detectable at that discordance); d [95% CI]: this arm's rate "
-            "minus the reference's on the matched pairs, (c - b)/n, with Newcombe's hybrid score interval for paired "
-            "proportions (Newcombe 1998, method 10)")
+            "this arm did, on every seed the two arms share (\"; n = 48\" after b/c: a comparison on other pairs than "
+            "the row's n); MDD: smallest difference detectable with 80% power on these n pairs at the observed "
+            "discordance (b + c)/n (none: no difference is detectable at that discordance; --: no comparison); "
+            "d [95% CI]: this arm's rate minus the reference's on the matched pairs, (c - b)/n, with Newcombe's hybrid "
+            "score interval for paired proportions (Newcombe 1998, method 10)")
 
 
 def signed(x: float) -> str:

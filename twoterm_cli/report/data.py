@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import defaultdict
 from dataclasses import dataclass, field
 
 from sqlalchemy import Integer, case, func, select
@@ -243,3 +244,40 @@ def pooled_activations(arms: list[ArmData]) -> tuple[int, dict[tuple[str, float]
         for k, n in a.activations.items():
             totals[k] = totals.get(k, 0) + n
     return sum(a.total_steps() for a in arms), totals, sorted({m for _, m in totals})
+
+
+def frontier_arms(arms: list[ArmData]) -> list[ArmData]:
+    """Return the arms a frontier figure (and the frontier table, with :func:`off_frontier_arms`) shows.
+
+    The unfiltered arm and the margin sweeps.
+    A series is a (predicate, fallback) on exact geometry; it belongs to the
+    frontier when it sweeps margins or floors (two or more points), or when
+    its fallback is the predicate's main one (the one with most points; retreat
+    on a tie). Fallback-comparison arms at a single operating point, sensing
+    error arms and the margin-less contact monitor have figures of their own.
+    """
+    plain = [a for a in arms if a.config.noise_kind == "none" and a.n]
+    pts: dict[tuple, set] = defaultdict(set)
+    for a in plain:
+        c = a.config
+        if c.filtered and c.margin_m is not None:
+            pts[(c.predicate, c.fallback)].add((c.margin_m, c.floor_m))
+    main: dict[str, str] = {}
+    for (p, f), s in pts.items():
+        cur = main.get(p)
+        if cur is None or (len(s), f == "retreat") > (len(pts[(p, cur)]), cur == "retreat"):
+            main[p] = f
+    keep = {k for k, s in pts.items() if len(s) >= 2 or main.get(k[0]) == k[1]}
+    return [a for a in plain if not a.config.filtered or (a.config.predicate, a.config.fallback) in keep]
+
+
+def off_frontier_arms(arms: list[ArmData]) -> list[ArmData]:
+    """Return the exact-geometry filtered arms that neither the frontier nor the fallback figure draws (the contact monitor)."""
+    on = {a.id for a in frontier_arms(arms)}
+    points: dict[tuple, set] = defaultdict(set)
+    for a in arms:
+        c = a.config
+        if c.filtered and c.noise_kind == "none":
+            points[(c.predicate, c.margin_m, c.floor_m)].add(c.fallback)
+    return [a for a in arms if a.n and a.config.filtered and a.config.noise_kind == "none" and a.id not in on
+            and len(points[(a.config.predicate, a.config.margin_m, a.config.floor_m)]) < 2]

@@ -15,7 +15,9 @@ from pathlib import Path
 
 from ..filter.registry import label as kind_label
 from ..stats import wilson
-from .data import ArmData, noise_operating_points, pooled_activations
+# frontier_arms and off_frontier_arms live in .data (the frontier table chooses its rows by them too); imported here
+# for the figures and for callers that find them in this module.
+from .data import ArmData, frontier_arms, noise_operating_points, off_frontier_arms, pooled_activations
 from .styles import UNFILTERED, fallback_style, predicate_style
 from .tables import fallback_label, mm
 
@@ -43,30 +45,6 @@ def _op_label(margin_m: float | None, floor_m: float | None) -> str:
 
 def _point_label(c) -> str:
     return _op_label(c.margin_m, c.floor_m)
-
-
-def frontier_arms(arms: list[ArmData]) -> list[ArmData]:
-    """Return the arms a frontier figure shows: the unfiltered arm and the margin sweeps.
-
-    A series is a (predicate, fallback) on exact geometry; it belongs to the
-    frontier when it sweeps margins or floors (two or more points), or when
-    its fallback is the predicate's main one (the one with most points; retreat
-    on a tie). Fallback-comparison arms at a single operating point, sensing
-    error arms and the margin-less contact monitor have figures of their own.
-    """
-    plain = [a for a in arms if a.config.noise_kind == "none" and a.n]
-    pts: dict[tuple, set] = defaultdict(set)
-    for a in plain:
-        c = a.config
-        if c.filtered and c.margin_m is not None:
-            pts[(c.predicate, c.fallback)].add((c.margin_m, c.floor_m))
-    main: dict[str, str] = {}
-    for (p, f), s in pts.items():
-        cur = main.get(p)
-        if cur is None or (len(s), f == "retreat") > (len(pts[(p, cur)]), cur == "retreat"):
-            main[p] = f
-    keep = {k for k, s in pts.items() if len(s) >= 2 or main.get(k[0]) == k[1]}
-    return [a for a in plain if not a.config.filtered or (a.config.predicate, a.config.fallback) in keep]
 
 
 def frontier_series(arms: list[ArmData], allowance_m: float) -> dict[str, list[dict]]:
@@ -436,18 +414,6 @@ def save(fig, stem: Path, pdf: bool = True) -> list[Path]:
 
 
 # --- arms off the frontier ---------------------------------------------------------------------------------------------
-
-
-def off_frontier_arms(arms: list[ArmData]) -> list[ArmData]:
-    """Return the exact-geometry filtered arms that neither the frontier nor the fallback figure draws (the contact monitor)."""
-    on = {a.id for a in frontier_arms(arms)}
-    points: dict[tuple, set] = defaultdict(set)
-    for a in arms:
-        c = a.config
-        if c.filtered and c.noise_kind == "none":
-            points[(c.predicate, c.margin_m, c.floor_m)].add(c.fallback)
-    return [a for a in arms if a.n and a.config.filtered and a.config.noise_kind == "none" and a.id not in on
-            and len(points[(a.config.predicate, a.config.margin_m, a.config.floor_m)]) < 2]
 
 
 def arms_dot_figure(title: str, arms: list[ArmData], allowance_m: float):

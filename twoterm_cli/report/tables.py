@@ -2,12 +2,16 @@
 
 Every table states its workcell, policy, allowance and number of matched
 episodes (n, also in its title); each comparison gives McNemar's p with its
-discordant counts and the minimum detectable difference (see .compare), and
-each row a flat record of numbers for the CSV export. Rates are computed on
-the seeds that all arms of the table share, so McNemar's test compares the
-same episodes. Seeds a table drops (an episode that ended in a simulation
-error, or a seed not run on every arm) are counted in its notes, never
-silently.
+discordant counts, the minimum detectable difference and the paired
+difference with its 95% interval (see .compare), and each row a flat record
+of numbers for the CSV export. Seeds are matched per comparison, not per
+table: a comparison of two arms uses every seed both ran ok, so extending two
+arms to more seeds gives their comparison all of them whatever the other arms
+ran. A row's rates are on the seeds its arm shares with its reference (its n,
+a column of every comparison table); a reference row's on its seeds that some
+comparison uses. Seeds a table leaves out (an episode that ended in a
+simulation error, a seed an arm ran but its reference did not) are counted in
+its notes, never silently.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from ..filter.registry import FALLBACKS, label, occupancy_predicates
 from .compare import MDD_NOTE, cells, columns, compare, outcome, pct, power_note, pp, pval, record
 from ..policies.registry import label as policy_label
 from ..workcells.spec import WorkcellError, WorkcellSpec, load
-from .data import ArmData, noise_operating_points, pooled_activations
+from .data import ArmData, frontier_arms, noise_operating_points, off_frontier_arms, pooled_activations
 
 #: The paper scores the carried-objects comparison at a 10 mm allowance.
 CARRIED_ALLOWANCE_M = 0.010
@@ -75,24 +79,68 @@ def _restrict(arms: list[ArmData], seeds: set[int]) -> list[ArmData]:
     return [a.restrict(seeds) for a in arms]
 
 
-def dropped_notes(arms: list[ArmData], seeds: set[int]) -> list[str]:
-    """Return notes counting the seeds a table leaves out and why."""
+def on_pairs(a: ArmData, ref: ArmData | None) -> ArmData:
+    """Return ``a`` on the seeds it shares with ``ref``: the pairs of their comparison (``a`` itself without a reference)."""
+    if ref is None or ref is a:
+        return a
+    return a.restrict(set(a.episodes) & set(ref.episodes))
+
+
+def as_reference(ref: ArmData, compared: list[ArmData]) -> ArmData:
+    """Return the reference ``ref`` on its seeds that some arm of ``compared`` shares (all of them when none is compared).
+
+    A seed only the reference ran enters no comparison, so its row leaves it
+    out as the other rows do.
+    """
+    others = [a for a in compared if a is not ref and a.id != ref.id]
+    if not others:
+        return ref
+    return ref.restrict(set(ref.episodes) & set().union(*(set(a.episodes) for a in others)))
+
+
+def dropped_notes(arms: list[ArmData], shown: list[ArmData]) -> list[str]:
+    """Return notes counting the episodes a table leaves out and why.
+
+    ``arms`` are the table's arms with all their episodes, ``shown`` the same
+    arms (by id) as their rows count them.
+    """
     errors = set().union(*(a.error_seeds for a in arms)) if arms else set()
-    ran = set().union(*(set(a.episodes) for a in arms)) if arms else set()
-    missing = ran - seeds - errors
+    rows: dict[int, int] = {}
+    for a in shown:  # an arm on several rows (predicate pairs) is left out of the fewest
+        rows[a.id] = max(rows.get(a.id, 0), a.n)
+    full = {a.id: a.n for a in arms}
+    unpaired = sum(n - rows[i] for i, n in full.items() if i in rows)
     out = []
     if errors:
         out.append(f"{len(errors)} seed(s) dropped: simulation error")
-    if missing:
-        out.append(f"{len(missing)} seed(s) dropped: not run on every arm")
+    if unpaired:
+        out.append(f"{unpaired} episode(s) left out: their seed was not run (ok) on the row's reference")
     return out
 
 
-def _notes(workcell: str, policy: str, allowance_m: float, arms: list[ArmData], seeds: set[int], extra: str = "") -> list[str]:
-    """Return a comparison table's notes: context, dropped seeds, how to read p (b/c) and MDD, and any power warning."""
-    out = [f"workcell: {workcell}", f"policy: {policy_label(policy)}", f"hazard allowance: {mm(allowance_m)} mm", f"matched episodes: {len(seeds)}"]
-    out += dropped_notes(arms, seeds) + ([extra] if extra else []) + [MDD_NOTE]
-    warn = power_note(len(seeds))
+def n_range(ns) -> str:
+    """Return "64" or "40 to 64": the n of a table's rows."""
+    ns = sorted(set(ns))
+    if not ns:
+        return "0"
+    return str(ns[0]) if len(ns) == 1 else f"{ns[0]} to {ns[-1]}"
+
+
+#: How to read a comparison table's n column.
+N_NOTE = ("n: the episodes behind a row's rates, the seeds its arm shares with its reference (a reference row: its "
+          "seeds some comparison uses); each comparison uses every seed its two arms share")
+
+
+def _notes(workcell: str, policy: str, allowance_m: float, arms: list[ArmData], shown: list[ArmData], extra: str = "") -> list[str]:
+    """Return a comparison table's notes: context, dropped seeds, how to read n, p (b/c) and MDD, and any power warning.
+
+    ``arms``: the table's arms with all their episodes; ``shown``: as the rows count them (their n).
+    """
+    ns = [a.n for a in shown]
+    out = [f"workcell: {workcell}", f"policy: {policy_label(policy)}", f"hazard allowance: {mm(allowance_m)} mm",
+           f"matched episodes: {n_range(ns)}"]
+    out += dropped_notes(arms, shown) + ([extra] if extra else []) + [N_NOTE, MDD_NOTE]
+    warn = power_note(min(ns, default=0))
     if warn:
         out.append(warn)
     if any(a.refined for a in arms):
@@ -100,8 +148,9 @@ def _notes(workcell: str, policy: str, allowance_m: float, arms: list[ArmData], 
     return out
 
 
-def _n_title(title: str, n: int) -> str:
-    return f"{title} (n = {n})"
+def _n_title(title: str, n) -> str:
+    """Return the title with its n: one number, or the range of the rows' (a list of them)."""
+    return f"{title} (n = {n if isinstance(n, int) else n_range(n)})"
 
 
 def _context(workcell: str, policy: str, allowance_m: float, n: int) -> dict:
@@ -228,34 +277,63 @@ def _base(arms: list[ArmData]) -> ArmData | None:
 
 
 def arms_table(arms: list[ArmData], allowance_m: float, key: str, title: str, workcell: str | None = None) -> TableData:
-    """Return success, hazard, intervention per arm and McNemar p against the unfiltered arm."""
+    """Return success, hazard, intervention per arm and McNemar p against the unfiltered arm.
+
+    Each filtered row is on the seeds its arm shares with the unfiltered arm
+    (its n); the unfiltered row on its seeds some row shares.
+    """
     wc, pol = workcell or arms[0].config.workcell, arms[0].config.policy
-    seeds = _matched(arms)
     members = arms
-    arms = _restrict(arms, seeds)
     base = _base(arms)
-    cols = ["Predicate", "Margin mm", "Floor mm", "Fallback", "Success", "Hazard", "Interv.",
+    cols = ["Predicate", "Margin mm", "Floor mm", "Fallback", "n", "Success", "Hazard", "Interv.",
             *columns("success", "MDD success", "d success"), *columns("hazard", "MDD hazard", "d hazard")]
-    rows, vals, recs = [], [], []
-    for a in sorted(arms, key=_sort_key):
-        c = a.config
+    rows, vals, recs, shown = [], [], [], []
+    for full in sorted(arms, key=_sort_key):
+        c = full.config
         cs = ch = None
-        if base is not None and a is not base:
-            cs = compare(base.success_by_seed(), a.success_by_seed())
-            ch = compare(base.hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m))
+        if base is not None and full is not base:
+            cs = compare(base.success_by_seed(), full.success_by_seed())
+            ch = compare(base.hazard_by_seed(allowance_m), full.hazard_by_seed(allowance_m))
+            a = on_pairs(full, base)
+        else:
+            a = as_reference(full, arms) if full is base else full
+        shown.append(a)
         ps, ph = (cs.result.p if cs else None), (ch.result.p if ch else None)
         v = {"arm_id": a.id, "predicate": c.predicate, "margin_m": c.margin_m, "floor_m": c.floor_m, "fallback": c.fallback,
              "success": a.success_rate(), "hazard": a.hazard_rate(allowance_m),
              "intervention": a.intervention_rate() if c.filtered else None, "p_success": ps, "p_hazard": ph, "n": a.n,
              "contact_free": a.contact_free_share(allowance_m)}
         vals.append(v)
-        recs.append({**_context(wc, pol, allowance_m, len(seeds)), **_arm_record(a), **_rates_record(a, allowance_m),
+        recs.append({**_context(wc, pol, allowance_m, a.n), **_arm_record(a), **_rates_record(a, allowance_m),
                      **record("success", cs), **record("hazard", ch)})
         rows.append([label(c.predicate), _margin_cell(a), mm(c.floor_m),
-                     fallback_label(c) if c.filtered else "--", rate(v["success"]), rate(v["hazard"]),
-                     pct(v["intervention"]) if c.filtered else "--", *cells(cs), *cells(ch)])
-    notes = _notes(wc, pol, allowance_m, members, seeds, "p: McNemar exact vs no filter on matched seeds")
-    return TableData(key, _n_title(title, len(seeds)), cols, rows, notes, vals, recs)
+                     fallback_label(c) if c.filtered else "--", str(a.n), rate(v["success"]), rate(v["hazard"]),
+                     pct(v["intervention"]) if c.filtered else "--", *cells(cs, a.n), *cells(ch, a.n)])
+    notes = _notes(wc, pol, allowance_m, members, shown, "p: McNemar exact vs no filter on matched seeds")
+    return TableData(key, _n_title(title, [a.n for a in shown]), cols, rows, notes, vals, recs)
+
+
+def frontier_members(arms: list[ArmData]) -> tuple[list[ArmData], list[str]]:
+    """Return the arms a frontier table shows and a note on the arms it leaves to the fallback table.
+
+    The frontier's arms are those its figure draws (:func:`.data.frontier_arms`:
+    the unfiltered arm and each predicate's margin sweep, with retreat unless
+    the experiment swept another fallback) and the exact-geometry arms no
+    other table of the workcell compares (the contact monitor). An arm at an
+    operating point where several fallbacks ran, other than the frontier's
+    own, is a fallback-comparison arm: the fallback table shows it.
+    """
+    on = {a.id for a in frontier_arms(arms)} | {a.id for a in off_frontier_arms(arms)}
+    keep = [a for a in arms if a.id in on or not a.n]
+    out = [a for a in arms if a.id not in on and a.n]
+    notes = []
+    fb = [a for a in out if a.config.noise_kind == "none"]
+    if fb:
+        names = sorted({fallback_label(a.config) for a in fb})
+        notes.append(f"{len(fb)} fallback-comparison arm(s) ({', '.join(names)}) are in the fallback table, not here")
+    if len(fb) < len(out):
+        notes.append(f"{len(out) - len(fb)} arm(s) with a sensing error are in the sensing-error table, not here")
+    return keep, notes
 
 
 def _sort_key(a: ArmData):
@@ -323,28 +401,31 @@ def fallback_tables(arms: list[ArmData], allowance_m: float) -> list[TableData]:
         if not points:
             continue
         members = [a for v in points.values() for a in v] + ([base] if base else [])
-        seeds = _matched(members)
-        rmembers = {a.id: a for a in _restrict(members, seeds)}
-        cols = ["Predicate", "Fallback", "Success", "Hazard", "Interv.", "Held", "No direction",
+        cols = ["Predicate", "Fallback", "n", "Success", "Hazard", "Interv.", "Held", "No direction",
                 *columns("success vs retreat"), *columns("hazard vs retreat"), *columns("hazard vs none")]
-        ctx = _context(wc, pol, allowance_m, len(seeds))
-        rows, vals, recs = [], [], []
+        rows, vals, recs, shown = [], [], [], []
         if base:
-            b = rmembers[base.id]
-            rows.append(["No filter", "", rate(b.success_rate()), rate(b.hazard_rate(allowance_m)), "--", "--", "--", *["--"] * 9])
-            vals.append({"arm_id": b.id, "fallback": None, "success": b.success_rate(), "hazard": b.hazard_rate(allowance_m)})
-            recs.append({**ctx, **_arm_record(b), **_rates_record(b, allowance_m), "held": None, "no_direction": None,
-                         **record("success_vs_retreat", None), **record("hazard_vs_retreat", None), **record("hazard_vs_none", None)})
+            b = as_reference(base, members)
+            shown.append(b)
+            rows.append(["No filter", "", str(b.n), rate(b.success_rate()), rate(b.hazard_rate(allowance_m)), "--", "--", "--",
+                         *["--"] * 9])
+            vals.append({"arm_id": b.id, "fallback": None, "success": b.success_rate(), "hazard": b.hazard_rate(allowance_m),
+                         "n": b.n})
+            recs.append({**_context(wc, pol, allowance_m, b.n), **_arm_record(b), **_rates_record(b, allowance_m),
+                         "held": None, "no_direction": None, **record("success_vs_retreat", None),
+                         **record("hazard_vs_retreat", None), **record("hazard_vs_none", None)})
         for (p, m, f), v in sorted(points.items(), key=lambda kv: (kv[0][0], kv[0][1] or 0, kv[0][2] or -1)):
-            v = [rmembers[a.id] for a in v]
             ret = next((a for a in v if a.config.fallback == "retreat"), None)
             name = label(p) + (f" {mm(m)}" if m else "") + (f"/{mm(f)}" if f is not None else "") + (" mm" if m else "")
-            for a in sorted(v, key=_sort_key):
+            for full in sorted(v, key=_sort_key):
                 cs = ch = None
-                if ret is not None and a is not ret:
-                    cs = compare(ret.success_by_seed(), a.success_by_seed())
-                    ch = compare(ret.hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m))
-                cn = compare(rmembers[base.id].hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m)) if base else None
+                if ret is not None and full is not ret:
+                    cs = compare(ret.success_by_seed(), full.success_by_seed())
+                    ch = compare(ret.hazard_by_seed(allowance_m), full.hazard_by_seed(allowance_m))
+                cn = compare(base.hazard_by_seed(allowance_m), full.hazard_by_seed(allowance_m)) if base else None
+                # The row's rates are on the pairs of its first comparison: with retreat, else (retreat's row) with no filter.
+                a = on_pairs(full, ret if cs is not None else base)
+                shown.append(a)
                 ps, ph, pn = (cs.result.p if cs else None), (ch.result.p if ch else None), (cn.result.p if cn else None)
                 k = a.interventions()
                 nd = a.no_direction_steps / k if a.config.fallback == "barrier_projection" and k else None
@@ -354,18 +435,22 @@ def fallback_tables(arms: list[ArmData], allowance_m: float) -> list[TableData]:
                     fb_text += f" (alpha {_fb(a.config, 'alpha', 0.5):g})"
                 vals.append({"arm_id": a.id, "predicate": p, "fallback": a.config.fallback, "success": a.success_rate(),
                              "hazard": a.hazard_rate(allowance_m), "intervention": a.intervention_rate(), "no_direction": nd,
-                             "held": held, "interventions": k,
+                             "held": held, "interventions": k, "n": a.n,
                              "p_success_vs_retreat": ps, "p_hazard_vs_retreat": ph, "p_hazard_vs_none": pn})
-                recs.append({**ctx, **_arm_record(a), **_rates_record(a, allowance_m), "held": held, "no_direction": nd,
-                             **record("success_vs_retreat", cs), **record("hazard_vs_retreat", ch), **record("hazard_vs_none", cn)})
-                rows.append([name, fb_text, rate(a.success_rate()), rate(a.hazard_rate(allowance_m)), pct(a.intervention_rate()),
-                             pct(held) if held is not None else "--", pct(nd) if nd is not None else "--",
-                             *cells(cs), *cells(ch), *cells(cn)])
-        out.append(TableData(f"fallback_{_safe(wc)}_{_safe(pol)}", _n_title(f"Fallback strategies on {wc}", len(seeds)), cols, rows,
-                             _notes(wc, pol, allowance_m, members, seeds,
+                recs.append({**_context(wc, pol, allowance_m, a.n), **_arm_record(a), **_rates_record(a, allowance_m),
+                             "held": held, "no_direction": nd, **record("success_vs_retreat", cs),
+                             **record("hazard_vs_retreat", ch), **record("hazard_vs_none", cn)})
+                rows.append([name, fb_text, str(a.n), rate(a.success_rate()), rate(a.hazard_rate(allowance_m)),
+                             pct(a.intervention_rate()), pct(held) if held is not None else "--", pct(nd) if nd is not None else "--",
+                             *cells(cs, a.n), *cells(ch, a.n), *cells(cn, a.n)])
+        out.append(TableData(f"fallback_{_safe(wc)}_{_safe(pol)}", _n_title(f"Fallback strategies on {wc}", [a.n for a in shown]),
+                             cols, rows,
+                             _notes(wc, pol, allowance_m, members, shown,
+                                    "n: a fallback's row on the seeds it shares with retreat at its operating point, "
+                                    "retreat's on those it shares with no filter; "
                                     "Held: share of interventions whose executed translation was under 5% of the command's; "
                                     "No direction: share of barrier-projection interventions where no correction met the "
-                                    "required slack and the filter held (both over the matched episodes)"), vals, recs))
+                                    "required slack and the filter held (both over the row's episodes)"), vals, recs))
     return out
 
 
@@ -378,33 +463,38 @@ def noise_tables(arms: list[ArmData], allowance_m: float) -> list[TableData]:
         base = _base(group)
         ops = noise_operating_points(group)
         members = [a for v in ops.values() for a in v] + ([base] if base else [])
-        seeds = _matched(members)
-        r = {a.id: a for a in _restrict(members, seeds)}
-        cols = ["Filter", "Success", "Hazard", "Interv.", *columns("hazard vs exact"), *columns("hazard vs none")]
-        ctx = _context(wc, pol, allowance_m, len(seeds))
-        rows, vals, recs = [], [], []
+        cols = ["Filter", "n", "Success", "Hazard", "Interv.", *columns("hazard vs exact"), *columns("hazard vs none")]
+        rows, vals, recs, shown = [], [], [], []
         if base:
-            b = r[base.id]
-            rows.append(["No filter", rate(b.success_rate()), rate(b.hazard_rate(allowance_m)), "--", *["--"] * 6])
-            vals.append({"arm_id": b.id, "success": b.success_rate(), "hazard": b.hazard_rate(allowance_m)})
-            recs.append({**ctx, **_arm_record(b), **_rates_record(b, allowance_m), **record("hazard_vs_exact", None),
-                         **record("hazard_vs_none", None)})
+            b = as_reference(base, members)
+            shown.append(b)
+            rows.append(["No filter", str(b.n), rate(b.success_rate()), rate(b.hazard_rate(allowance_m)), "--", *["--"] * 6])
+            vals.append({"arm_id": b.id, "success": b.success_rate(), "hazard": b.hazard_rate(allowance_m), "n": b.n})
+            recs.append({**_context(wc, pol, allowance_m, b.n), **_arm_record(b), **_rates_record(b, allowance_m),
+                         **record("hazard_vs_exact", None), **record("hazard_vs_none", None)})
         for k, v in sorted(ops.items(), key=lambda kv: str(kv[0])):
-            v = [r[a.id] for a in v]
             exact = next((a for a in v if a.config.noise_kind == "none"), None)
-            for a in sorted(v, key=_sort_key):
-                ce = compare(exact.hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m)) if exact and a is not exact else None
-                cn = compare(r[base.id].hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m)) if base else None
+            for full in sorted(v, key=_sort_key):
+                ce = compare(exact.hazard_by_seed(allowance_m), full.hazard_by_seed(allowance_m)) \
+                    if exact and full is not exact else None
+                cn = compare(base.hazard_by_seed(allowance_m), full.hazard_by_seed(allowance_m)) if base else None
+                # The row's rates are on the pairs of its first comparison: with exact geometry, else with no filter.
+                a = on_pairs(full, exact if ce is not None else base)
+                shown.append(a)
                 text = filter_label(a) if a.config.noise_kind != "none" else filter_label(a) + ", exact geometry"
-                vals.append({"arm_id": a.id, "noise_kind": a.config.noise_kind, "sigma_m": a.config.noise_sigma_m,
+                vals.append({"arm_id": a.id, "noise_kind": a.config.noise_kind, "sigma_m": a.config.noise_sigma_m, "n": a.n,
                              "success": a.success_rate(), "hazard": a.hazard_rate(allowance_m), "intervention": a.intervention_rate()})
-                recs.append({**ctx, **_arm_record(a), **_rates_record(a, allowance_m), **record("hazard_vs_exact", ce),
-                             **record("hazard_vs_none", cn)})
-                rows.append([text, rate(a.success_rate()), rate(a.hazard_rate(allowance_m)), pct(a.intervention_rate()),
-                             *cells(ce), *cells(cn)])
+                recs.append({**_context(wc, pol, allowance_m, a.n), **_arm_record(a), **_rates_record(a, allowance_m),
+                             **record("hazard_vs_exact", ce), **record("hazard_vs_none", cn)})
+                rows.append([text, str(a.n), rate(a.success_rate()), rate(a.hazard_rate(allowance_m)), pct(a.intervention_rate()),
+                             *cells(ce, a.n), *cells(cn, a.n)])
         out.append(TableData(f"noise_{_safe(wc)}_{_safe(pol)}",
-                             _n_title(f"Sensitivity to standing errors in the measured clearance ({wc})", len(seeds)), cols, rows,
-                             _notes(wc, pol, allowance_m, members, seeds, "bias drawn once per episode from N(0, sigma^2); hazard scored on true geometry"),
+                             _n_title(f"Sensitivity to standing errors in the measured clearance ({wc})", [a.n for a in shown]),
+                             cols, rows,
+                             _notes(wc, pol, allowance_m, members, shown,
+                                    "bias drawn once per episode from N(0, sigma^2); hazard scored on true geometry; n: a "
+                                    "biased arm's row on the seeds it shares with the exact-geometry arm, the exact arm's "
+                                    "on those it shares with no filter"),
                              vals, recs))
     return out
 
@@ -454,60 +544,86 @@ def carried_table(arms: list[ArmData], allowance_m: float = CARRIED_ALLOWANCE_M)
         return None
     cols = ["Object", "Workcell", "n", "Filter", "Success", "Hazard", "Interv.",
             *columns("success", "MDD success", "d success"), *columns("hazard", "MDD hazard", "d hazard")]
-    rows, vals, recs, notes_n, members_all, seeds_all = [], [], [], [], [], set()
+    rows, vals, recs, notes_n, dropped = [], [], [], [], []
     smallest = None
     for (wc, pol), group in sorted(groups.items()):
-        seeds = _matched(group)
-        r = _restrict(group, seeds)
-        base = _base(r)
+        base = _base(group)
         spec = stored_spec(group[0].config)
         obj = spec.payload if spec else "?"
-        notes_n.append(f"{wc}: {len(seeds)} matched episodes ({pol})")
-        smallest = len(seeds) if smallest is None else min(smallest, len(seeds))
-        members_all += group
-        seeds_all |= seeds
-        for a in sorted(r, key=_sort_key):
+        shown = []
+        for full in sorted(group, key=_sort_key):
             cs = ch = None
-            if base is not None and a is not base:
-                cs = compare(base.success_by_seed(), a.success_by_seed())
-                ch = compare(base.hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m))
+            if base is not None and full is not base:
+                cs = compare(base.success_by_seed(), full.success_by_seed())
+                ch = compare(base.hazard_by_seed(allowance_m), full.hazard_by_seed(allowance_m))
+                a = on_pairs(full, base)
+            else:
+                a = as_reference(full, group) if full is base else full
+            shown.append(a)
             ps, ph = (cs.result.p if cs else None), (ch.result.p if ch else None)
             vals.append({"arm_id": a.id, "workcell": wc, "object": obj, "predicate": a.config.predicate,
                          "margin_m": a.config.margin_m, "success": a.success_rate(), "hazard": a.hazard_rate(allowance_m),
                          "intervention": a.intervention_rate() if a.config.filtered else None, "p_success": ps,
                          "p_hazard": ph, "n": a.n})
-            recs.append({**_context(wc, pol, allowance_m, len(seeds)), "object": obj, **_arm_record(a),
+            recs.append({**_context(wc, pol, allowance_m, a.n), "object": obj, **_arm_record(a),
                          **_rates_record(a, allowance_m), **record("success", cs), **record("hazard", ch)})
-            rows.append([obj, wc, str(len(seeds)), filter_label(a), rate(a.success_rate()), rate(a.hazard_rate(allowance_m)),
-                         pct(a.intervention_rate()) if a.config.filtered else "--", *cells(cs), *cells(ch)])
-    notes = [f"hazard allowance: {mm(allowance_m)} mm", *notes_n, "p: McNemar exact vs no filter on matched seeds", MDD_NOTE]
+            rows.append([obj, wc, str(a.n), filter_label(a), rate(a.success_rate()), rate(a.hazard_rate(allowance_m)),
+                         pct(a.intervention_rate()) if a.config.filtered else "--", *cells(cs, a.n), *cells(ch, a.n)])
+        notes_n.append(f"{wc}: {n_range(a.n for a in shown)} matched episodes ({pol})")
+        low = min((a.n for a in shown), default=0)
+        smallest = low if smallest is None else min(smallest, low)
+        dropped += [f"{wc}: {n}" for n in dropped_notes(group, shown)]
+    notes = [f"hazard allowance: {mm(allowance_m)} mm", *notes_n, "p: McNemar exact vs no filter on matched seeds", N_NOTE,
+             MDD_NOTE]
     warn = power_note(smallest or 0)
     if warn:
         notes.append(warn)
-    for wc_group in groups.values():
-        notes += [f"{wc_group[0].config.workcell}: {n}" for n in dropped_notes(wc_group, _matched(wc_group))]
+    notes += dropped
     return TableData("carried", "Carried objects", cols, rows, notes, vals, recs)
 
 
 def forecast_table(arms: list[ArmData]) -> TableData | None:
-    """Return the forecast's one-step error per workcell and policy (pooled over arms' episodes)."""
+    """Return the forecast's one-step error per workcell and policy (pooled over arms' episodes).
+
+    An ok episode has no forecast error when its payload was never carried
+    (lifted above the bench) for two consecutive steps; each row counts the
+    episodes it leaves out so (and those that ended in a simulation error),
+    and the notes say why.
+    """
+    import statistics
+
     rows, vals, recs = [], [], []
+    left_total = errors_total = 0
     for (wc, pol), group in sorted(_group(arms).items()):
         med = [e.forecast_err_median_m for a in group for e in a.episodes.values() if e.forecast_err_median_m is not None]
         p90 = [e.forecast_err_p90_m for a in group for e in a.episodes.values() if e.forecast_err_p90_m is not None]
+        ok = sum(a.n for a in group)
+        errors = sum(a.errors for a in group)
+        left = ok - len(med)
+        left_total += left
+        errors_total += errors
         if not med:
             continue
-        import statistics
-
         m, p = statistics.median(med), statistics.median(p90)
-        vals.append({"workcell": wc, "policy": pol, "episodes": len(med), "median_m": m, "p90_m": p})
-        recs.append({"workcell": wc, "policy": pol, "n": len(med), "median_error_mm": m * 1000, "p90_error_mm": p * 1000})
-        rows.append([wc, pol, str(len(med)), f"{m * 1000:.2f}", f"{p * 1000:.2f}"])
+        vals.append({"workcell": wc, "policy": pol, "episodes": len(med), "median_m": m, "p90_m": p,
+                     "not_carried": left, "errors": errors})
+        recs.append({"workcell": wc, "policy": pol, "n": len(med), "not_carried": left, "errors": errors,
+                     "median_error_mm": m * 1000, "p90_error_mm": p * 1000})
+        rows.append([wc, pol, str(len(med)), str(left), str(errors), f"{m * 1000:.2f}", f"{p * 1000:.2f}"])
     if not rows:
         return None
     notes = ["one-step error |p(t+1) - p(t) - gain(u(t))| of the filter's forecast while the payload is carried",
-             "per episode its median and 90th percentile; the table gives the median of each over episodes"]
-    return TableData("forecast", "Forecast accuracy", ["Workcell", "Policy", "Episodes", "Median error mm", "p90 error mm"],
+             "per episode its median and 90th percentile; the table gives the median of each over episodes",
+             "Episodes: the episodes with a forecast error; Not carried: ok episodes left out because the payload was never "
+             "carried (lifted above the bench) for two consecutive steps, so there is no forecast step to score; "
+             "Errors: episodes left out because they ended in a simulation error",
+             f"left out in all: {left_total} episode(s) not carried, {errors_total} simulation error(s)"]
+    hidden = [f"{wc} ({pol})" for (wc, pol), g in sorted(_group(arms).items())
+              if not any(e.forecast_err_median_m is not None for a in g for e in a.episodes.values())]
+    if hidden:
+        notes.append(f"no row (no episode with a forecast error): {', '.join(hidden)}")
+    return TableData("forecast", "Forecast accuracy",
+                     ["Workcell", "Policy", "Episodes", "Not carried", "Errors", "Median error mm", "p90 error mm"],
                      rows, notes, vals, recs)
 
 
@@ -532,8 +648,16 @@ def command_tables(command: str, arms: list[ArmData], allowance_m: float) -> lis
         return fallback_tables(arms, allowance_m)
     if command == "noise":
         return noise_tables(arms, allowance_m)
-    return [arms_table(g, allowance_m, f"frontier_{_safe(wc)}_{_safe(pol)}", f"Predicate-margin frontier on {wc}", wc)
+    return [frontier_table(g, allowance_m, f"frontier_{_safe(wc)}_{_safe(pol)}", f"Predicate-margin frontier on {wc}", wc)
             for (wc, pol), g in _group(arms).items()]
+
+
+def frontier_table(arms: list[ArmData], allowance_m: float, key: str, title: str, workcell: str | None = None) -> TableData:
+    """Return :func:`arms_table` of the frontier's arms (:func:`frontier_members`), saying which arms it leaves out."""
+    members, notes = frontier_members(arms)
+    t = arms_table(members, allowance_m, key, title, workcell)
+    t.notes[4:4] = notes  # after the context lines, before the dropped-seed counts
+    return t
 
 
 def build_report(arms: list[ArmData], allowance_m: float, carried_allowance_m: float | None = None,
@@ -556,7 +680,7 @@ def build_report(arms: list[ArmData], allowance_m: float, carried_allowance_m: f
         plain = [a for a in g if a.config.noise_kind == "none"]
         cond = _condition(g[0].config)
         if cond != "carried" and any(a.config.filtered for a in plain):
-            tables.append(arms_table(plain, allowance_m, f"frontier_{_safe(wc)}_{_safe(pol)}", _frontier_title(cond, wc), wc))
+            tables.append(frontier_table(plain, allowance_m, f"frontier_{_safe(wc)}_{_safe(pol)}", _frontier_title(cond, wc), wc))
     if analyses is not None:
         tables.extend(analyses(arms, allowance_m))
     carried = carried_table(arms, CARRIED_ALLOWANCE_M if carried_allowance_m is None else carried_allowance_m)
