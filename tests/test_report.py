@@ -85,7 +85,7 @@ def test_frontier_table_numbers_in_all_formats(synthetic_db):
     assert by[("conjunctive", 0.02)]["p_hazard"] == pytest.approx(mcnemar_exact(3, 0))
     assert "matched episodes: 10" in t.notes
     md = to_markdown(t)
-    assert "| Conjunctive | 20 | -- | retreat | 0.400 | 0.100 | 10.0% |" in md
+    assert "| Conjunctive | 20 | -- | retreat | 10 | 0.400 | 0.100 | 10.0% |" in md
     # CSV: numbers, with the context, the counts and Wilson bounds, the discordant counts behind each p.
     rows = list(csv.DictReader(io.StringIO(to_csv(t))))
     assert {"workcell", "policy", "allowance_mm", "n", "success_k", "success_n", "success_lo", "success_hi",
@@ -99,17 +99,19 @@ def test_frontier_table_numbers_in_all_formats(synthetic_db):
     # Hazard: unfiltered seeds 0-3 vs two-site seeds 0-1: b=2, c=0.
     assert (int(two["b_hazard"]), int(two["c_hazard"])) == (2, 0)
     assert float(two["p_hazard"]) == pytest.approx(mcnemar_exact(2, 0))
-    cells = [c for r in rows for k, c in r.items() if k not in ("predicate", "noise_kind")]  # 'none' is a stored name there
+    # 'none' is a stored name in predicate and noise_kind, and the MDD's value where nothing is detectable.
+    cells = [c for r in rows for k, c in r.items() if k not in ("predicate", "noise_kind") and not k.startswith("mdd_")]
     assert not any(c in ("--", "none") or c.endswith("%") for c in cells)
+    assert all(c == "none" or c == "" or float(c) >= 0 for r in rows for k, c in r.items() if k.startswith("mdd_"))
     for r in rows:
         for k in ("n", "success", "hazard", "success_lo", "p_success", "mdd_success", "intervention"):
-            if r[k]:
+            if r[k] and not (k.startswith("mdd_") and r[k] == "none"):  # MDD: a number, or "none" (nothing detectable)
                 float(r[k])  # every filled cell of a numeric column parses as a number
     tex = to_latex(t)
-    assert "\\toprule" in tex and "Conjunctive & 20 & -- & retreat & 0.400 & 0.100 & 10.0\\% &" in tex
+    assert "\\toprule" in tex and "Conjunctive & 20 & -- & retreat & 10 & 0.400 & 0.100 & 10.0\\% &" in tex
     # The display formats keep p with its discordant counts and the MDD.
     conj = next(r for r in t.rows if r[0] == "Conjunctive")
-    assert conj[10] == f"{mcnemar_exact(3, 0):.3f} (3/0)"
+    assert conj[t.columns.index("p hazard (b/c)")] == f"{mcnemar_exact(3, 0):.3f} (3/0)"
     assert t.title.endswith("(n = 10)")
     assert any("too few for any test to detect a difference of 0.1" in n for n in t.notes)
 
@@ -488,7 +490,7 @@ def test_report_run_keeps_the_baseline_an_earlier_run_stored(tmp_path):
     assert sorted(a.id for a in arms) == sorted([base, two])
     (t,) = [t for t in build_report(arms, 0.020) if t.key.startswith("frontier_")]
     row = next(r for r in t.rows if r[0] == "Two-site")
-    assert row[10] == f"{mcnemar_exact(5, 0):.3f} (5/0)"  # hazard 6/10 unfiltered vs 1/10
+    assert row[t.columns.index("p hazard (b/c)")] == f"{mcnemar_exact(5, 0):.3f} (5/0)"  # hazard 6/10 unfiltered vs 1/10
     r = CliRunner().invoke(app, ["report", "--db", str(db), "--run", str(second)], env={"COLUMNS": "250"})
     assert r.exit_code == 0 and "No filter" in r.output and "(5/0)" in r.output
 
