@@ -74,8 +74,8 @@ def render(sections: list[Section], title: str, source: str, provenance_html: st
         '<meta name="viewport" content="width=device-width, initial-scale=1">',
         f"<title>{e(title)}</title><style>{_CSS}</style></head><body>",
         f"<h1>{e(title)}</h1>",
-        f"<p>{e(source)}. Rates are on the seeds every arm of a table shares; p-values are "
-        "McNemar's exact test on those matched pairs, with the discordant counts (b/c) and the minimum detectable "
+        f"<p>{e(source)}. Seeds are matched per comparison: a row's rates are on the seeds its arm shares with its "
+        "reference (its n); p-values are McNemar's exact test on every seed the two arms share, with the discordant counts (b/c) and the minimum detectable "
         "difference (MDD) at 80% power, and the paired difference of the rates with its 95% interval (Newcombe's "
         "hybrid score interval for paired proportions). Error bars: 95% Wilson intervals.</p>",
         f'<ol class="toc">{toc}</ol>',

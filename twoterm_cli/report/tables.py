@@ -68,17 +68,6 @@ def _condition(c: ArmConfig) -> str:
     return spec.condition if spec else "custom"
 
 
-def _matched(arms: list[ArmData]) -> set[int]:
-    seeds = None
-    for a in arms:
-        seeds = set(a.episodes) if seeds is None else seeds & set(a.episodes)
-    return seeds or set()
-
-
-def _restrict(arms: list[ArmData], seeds: set[int]) -> list[ArmData]:
-    return [a.restrict(seeds) for a in arms]
-
-
 def on_pairs(a: ArmData, ref: ArmData | None) -> ArmData:
     """Return ``a`` on the seeds it shares with ``ref``: the pairs of their comparison (``a`` itself without a reference)."""
     if ref is None or ref is a:
