@@ -209,12 +209,14 @@ def test_every_comparison_everywhere_has_the_paired_difference(tmp_path):
     _arm(store, run, cfg("two_site", 0.02), {s: (s < 3, s == 0) for s in range(10)}, 1)
     for f in (None, 0.005, 0.02):
         _arm(store, run, cfg("composite", 0.02, f), {s: (s < 4, s < 1) for s in range(10)}, 1)
+    _arm(store, run, replace(cfg("conjunctive", 0.02), noise_kind="terminal", noise_sigma_m=0.005),
+         {s: (s < 4, s < 4) for s in range(8)}, 1)
     out = tmp_path / "rep"
     r = CliRunner().invoke(app, ["report", "--db", str(tmp_path / "all.db"), "--out", str(out)])
     assert r.exit_code == 0, r.output
     tables = build_report(load_arms(store), 0.020)
     keys = {t.key.split("_")[0] for t in tables}
-    assert {"frontier", "fallback", "composite", "predicates"} <= keys
+    assert {"frontier", "fallback", "composite", "predicates", "noise"} <= keys
     page = (out / "index.html").read_text()
     for t in tables:
         ps = [i for i, c in enumerate(t.columns) if c.startswith("p ") and c.endswith("(b/c)")]
@@ -284,3 +286,15 @@ def test_power_pilot_errors_are_one_clean_line(pilot_db, args, needle):
     lines = [ln for ln in r.output.splitlines() if ln.strip()]
     assert r.exit_code == 2 and lines[-1].startswith("error: ") and needle in lines[-1], r.output
     assert len([ln for ln in lines if ln.startswith("error:")]) == 1
+
+
+def test_an_arm_sharing_no_seed_with_its_reference_says_so(tmp_path):
+    store, run, _ = _abc(tmp_path)
+    _arm(store, run, ArmConfig(WC, "scripted", "conjunctive", 0.03, None, "retreat"), {100: (True, False), 101: (False, True)}, 1)
+    t = _frontier(store)
+    row = next(r for r in t.rows if r[1] == "30")
+    col = t.columns.index
+    assert row[col("n")] == "0" and row[col("p hazard (b/c)")] == "no shared seed" and row[col("d hazard [95% CI]")] == "--"
+    assert any(n.startswith("2 episode(s) left out: their seed was not run (ok) on the row's reference") for n in t.notes)
+    rec = next(r for r in csv.DictReader(io.StringIO(to_csv(t))) if r["margin_mm"] == "30.0")
+    assert (rec["n"], rec["n_hazard"], rec["p_hazard"], rec["mdd_hazard"]) == ("0", "0", "", "")
