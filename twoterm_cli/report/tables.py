@@ -265,6 +265,17 @@ def _base(arms: list[ArmData]) -> ArmData | None:
     return next((a for a in arms if not a.config.filtered), None)
 
 
+def _vs_base(full: ArmData, base: ArmData | None, arms: list[ArmData], allowance_m: float):
+    """Return (the row's arm, success and hazard comparisons) of ``full`` against the unfiltered ``base`` of ``arms``.
+
+    A compared row is on its pairs with the base; the base's own row on its seeds some arm of ``arms`` shares.
+    """
+    if base is None or full is base:
+        return (full if base is None else as_reference(full, arms)), None, None
+    return (on_pairs(full, base), compare(base.success_by_seed(), full.success_by_seed()),
+            compare(base.hazard_by_seed(allowance_m), full.hazard_by_seed(allowance_m)))
+
+
 def arms_table(arms: list[ArmData], allowance_m: float, key: str, title: str, workcell: str | None = None) -> TableData:
     """Return success, hazard, intervention per arm and McNemar p against the unfiltered arm.
 
@@ -279,13 +290,7 @@ def arms_table(arms: list[ArmData], allowance_m: float, key: str, title: str, wo
     rows, vals, recs, shown = [], [], [], []
     for full in sorted(arms, key=_sort_key):
         c = full.config
-        cs = ch = None
-        if base is not None and full is not base:
-            cs = compare(base.success_by_seed(), full.success_by_seed())
-            ch = compare(base.hazard_by_seed(allowance_m), full.hazard_by_seed(allowance_m))
-            a = on_pairs(full, base)
-        else:
-            a = as_reference(full, arms) if full is base else full
+        a, cs, ch = _vs_base(full, base, arms, allowance_m)
         shown.append(a)
         ps, ph = (cs.result.p if cs else None), (ch.result.p if ch else None)
         v = {"arm_id": a.id, "predicate": c.predicate, "margin_m": c.margin_m, "floor_m": c.floor_m, "fallback": c.fallback,
@@ -541,13 +546,7 @@ def carried_table(arms: list[ArmData], allowance_m: float = CARRIED_ALLOWANCE_M)
         obj = spec.payload if spec else "?"
         shown = []
         for full in sorted(group, key=_sort_key):
-            cs = ch = None
-            if base is not None and full is not base:
-                cs = compare(base.success_by_seed(), full.success_by_seed())
-                ch = compare(base.hazard_by_seed(allowance_m), full.hazard_by_seed(allowance_m))
-                a = on_pairs(full, base)
-            else:
-                a = as_reference(full, group) if full is base else full
+            a, cs, ch = _vs_base(full, base, group, allowance_m)
             shown.append(a)
             ps, ph = (cs.result.p if cs else None), (ch.result.p if ch else None)
             vals.append({"arm_id": a.id, "workcell": wc, "object": obj, "predicate": a.config.predicate,
