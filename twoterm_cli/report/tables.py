@@ -103,7 +103,8 @@ def dropped_notes(arms: list[ArmData], shown: list[ArmData]) -> list[str]:
     if errors:
         out.append(f"{len(errors)} seed(s) dropped: simulation error")
     if unpaired:
-        out.append(f"{unpaired} episode(s) left out: their seed was not run (ok) on the row's reference")
+        out.append(f"{unpaired} episode(s) left out: their seed was not run (ok) on the row's reference (a reference "
+                   "row: on any arm compared with it)")
     return out
 
 
