@@ -23,11 +23,13 @@ def report(
     error_bars: Annotated[bool, typer.Option("--error-bars/--no-error-bars", metavar="", help="Wilson 95% error bars on the frontier figure.")] = True,
     arms_opt: Annotated[Optional[str], typer.Option("--arms", metavar="LIST", help="Figures show only these arms (and the unfiltered ones): arm ids or predicate/fallback names, comma-separated.")] = None,
     exclude: Annotated[Optional[str], typer.Option("--exclude", metavar="LIST", help="Figures leave out these arms: arm ids or predicate/fallback names (none: the unfiltered arm).")] = None,
+    traces: Annotated[int, typer.Option("--traces", metavar="N", help="With --out: per arm, embed at most N clearance traces of its hazardous or discordant episodes in index.html's episode tables (0: the tables without traces).")] = 20,
 ) -> None:
     """Print the paper's tables from the database; --out DIR also writes DIR/index.html, Markdown, CSV, LaTeX and figures."""
     # Imported here, not at the top: the CLI imports this module for --help (docs/architecture.md).
     from ..report import build_report, load_arms
     from ..report.claims import claims_report
+    from ..report.drill import episode_drill
     from ..report.files import ArmSelection, prepare_dir, write_report
     from ..report.provenance import report_provenance
     from ..store import open_store
@@ -37,6 +39,8 @@ def report(
     selection = ArmSelection.parse(arms_opt, exclude)
     if allowance is not None and (not math.isfinite(allowance) or allowance < 0):
         raise InputError(f"--allowance must be a finite number >= 0 mm, got {allowance:g}")
+    if traces < 0:
+        raise InputError(f"--traces must be >= 0, got {traces}")
     path = sqlite_path(database_url(db))
     if path is not None and not path.exists():
         raise StoreError(f"no database at {path}; run an experiment first (e.g. twoterm frontier)")
@@ -55,6 +59,7 @@ def report(
         say(f"note: {prov.warning()}", console=err)
     if out_dir is not None:
         written = write_report(out_dir, tables, arms, a_m, error_bars, selection, source=f"twoterm report --db {db or 'twoterm.db'}"
-                               + (f" --run {run}" if run is not None else ""), claims=claims_report(arms, "paper"), provenance=prov)
+                               + (f" --run {run}" if run is not None else ""), claims=claims_report(arms, "paper"), provenance=prov,
+                               episodes=episode_drill(store, arms, a_m, None if allowance is None else a_m, traces))
         figures = [p.name for p in written if p.suffix == ".png"]
         say(f"wrote {len(tables)} tables and {len(figures)} figures to {out_dir}; open {out_dir / 'index.html'}")

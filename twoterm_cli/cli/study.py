@@ -39,6 +39,7 @@ def study(protocol: Annotated[str, typer.Argument(metavar="PROTOCOL", help="A pr
     from .. import experiments as ex
     from ..report import build_report, load_arms
     from ..report.claims import claims_report
+    from ..report.drill import episode_drill
     from ..report.files import prepare_dir, write_report
     from ..report.provenance import report_provenance
     from ..store import open_store
@@ -71,7 +72,7 @@ def study(protocol: Annotated[str, typer.Argument(metavar="PROTOCOL", help="A pr
     for t in [*tables, *claims]:
         out.print(rich_table(t))
     write_report(out_dir, tables, arms, allowance, source=f"twoterm study {protocol} (run {result.run_id})", claims=claims,
-                 provenance=report_provenance(store, [a.id for a in arms]))
+                 provenance=report_provenance(store, [a.id for a in arms]), episodes=episode_drill(store, arms, allowance))
     if result.errors:
         error_line(f"{result.errors} episode(s) ended with a simulation error; the tables count them", "note:", "yellow")
     say(f"results: {store.display_url} (run {result.run_id}; {result.added} episodes added)")

@@ -13,6 +13,7 @@ from ..filter.registry import FALLBACKS, PREDICATES
 from .data import ArmData
 from .figure import (arms_dot_figure, clearance_figure, composite_sweep_figure, fallback_figure, frontier_arms,
                      frontier_figure, noise_figure, occupancy_figure, off_frontier_arms, save, write_frontier)
+from .drill import EpisodeDrill
 from .html import Figure, Section, render
 from .provenance import ReportProvenance
 from .render import to_csv, to_latex, to_markdown
@@ -214,14 +215,16 @@ def _remove_stale(out_dir: Path) -> None:
 
 def write_report(out_dir: Path, tables: list[TableData], arms: list[ArmData], allowance_m: float,
                  error_bars: bool = True, selection: ArmSelection | None = None, source: str = "twoterm report",
-                 claims: list[TableData] = (), provenance: ReportProvenance | None = None) -> list[Path]:
+                 claims: list[TableData] = (), provenance: ReportProvenance | None = None,
+                 episodes: EpisodeDrill | None = None) -> list[Path]:
     """Write index.html, the tables and the figures into ``out_dir``; return the paths written.
 
     ``selection`` chooses the arms the figures show (the tables always show
     every arm); ``source`` says on the page where the numbers come from;
     ``claims`` (the claims tables, one per policy group) come first.
     ``provenance`` (what computed the episodes) goes into provenance.json
-    and the page's last section.
+    and the page's last section; ``episodes`` (.drill.episode_drill: every
+    arm's episode table with its traces) the section before it.
 
     The report is written into a hidden sibling folder and swapped in when
     whole, so ``out_dir`` is always either the previous report or the new
@@ -243,9 +246,11 @@ def write_report(out_dir: Path, tables: list[TableData], arms: list[ArmData], al
         except OSError:
             staged = None  # the folder above is not writable: write in place
     if staged is None:
-        return _write_files(out_dir, out_dir, tables, arms, allowance_m, error_bars, selection, source, claims, provenance)
+        return _write_files(out_dir, out_dir, tables, arms, allowance_m, error_bars, selection, source, claims, provenance,
+                            episodes)
     try:
-        written = _write_files(staged, out_dir, tables, arms, allowance_m, error_bars, selection, source, claims, provenance)
+        written = _write_files(staged, out_dir, tables, arms, allowance_m, error_bars, selection, source, claims, provenance,
+                               episodes)
         try:
             (staged / MARKER).write_text(_MARKER_TEXT)
         except OSError as exc:
@@ -261,7 +266,8 @@ def write_report(out_dir: Path, tables: list[TableData], arms: list[ArmData], al
 
 def _write_files(where: Path, out_dir: Path, tables: list[TableData], arms: list[ArmData], allowance_m: float,
                  error_bars: bool, selection: ArmSelection | None, source: str,
-                 claims: list[TableData] = (), provenance: ReportProvenance | None = None) -> list[Path]:
+                 claims: list[TableData] = (), provenance: ReportProvenance | None = None,
+                 episodes: EpisodeDrill | None = None) -> list[Path]:
     """Write the report's files into the folder ``where`` (``out_dir`` or its staged sibling)."""
     shown = (selection or ArmSelection()).apply(arms)
     reference = one_reference(shown)  # occupancy needs its own unfiltered arm; the rest show one
@@ -285,7 +291,8 @@ def _write_files(where: Path, out_dir: Path, tables: list[TableData], arms: list
             path.write_text(provenance.to_json())
             written.append(path)
         index = where / "index.html"
-        index.write_text(render(sections, "twoterm report", source, provenance.to_html() if provenance is not None else ""))
+        index.write_text(render(sections, "twoterm report", source, provenance.to_html() if provenance is not None else "",
+                                episodes.to_html() if episodes is not None else ""))
         written.append(index)
     except OSError as exc:
         failed = out_dir / Path(exc.filename).name if exc.filename else out_dir  # the staged folder is not the user's

@@ -27,6 +27,8 @@ figure{margin:1em 0}figure img{max-width:100%;border:1px solid #eee}
 figcaption{font-size:.8em;color:#444;margin-top:.3em}
 .files{font-size:.8em;color:#666}.toc{font-size:.9em}
 .scroll{overflow-x:auto}
+details{margin:.3em 0;font-size:.9em}summary{cursor:pointer}tr.hz td{background:#fdf0ef}
+figure.trace{margin:.6em 0}figure.trace svg{max-width:100%;height:auto;border:1px solid #eee}
 """
 
 
@@ -65,10 +67,13 @@ def _notes_html(t: TableData) -> str:
     return f'<ul class="notes">{items}</ul>'
 
 
-def render(sections: list[Section], title: str, source: str, provenance_html: str = "") -> str:
-    """Return the page's HTML for ``sections`` (every figure read from its PNG and embedded), ``provenance_html`` last."""
+def render(sections: list[Section], title: str, source: str, provenance_html: str = "", episodes_html: str = "") -> str:
+    """Return the page's HTML for ``sections`` (every figure read from its PNG and embedded), then ``episodes_html``
+    (the per-arm episode tables, .drill), ``provenance_html`` last."""
     e = html.escape
     toc = "".join(f'<li><a href="#{e(s.table.key)}">{e(s.table.title)}</a></li>' for s in sections)
+    if episodes_html:
+        toc += '<li><a href="#episodes">Episodes behind the tables</a></li>'
     parts = [
         "<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
         '<meta name="viewport" content="width=device-width, initial-scale=1">',
@@ -91,6 +96,8 @@ def render(sections: list[Section], title: str, source: str, provenance_html: st
         if s.files:
             parts.append('<p class="files">files: ' + ", ".join(e(x) for x in s.files) + "</p>")
         parts.append("</section>")
+    if episodes_html:
+        parts.append(episodes_html)
     if provenance_html:
         parts.append(provenance_html)
     parts.append("</body></html>")
