@@ -36,8 +36,12 @@ from .tables import CARRIED_ALLOWANCE_M, _base, _condition, _group, filter_label
 TRACE_CAP = 20
 #: Samples per trace line: longer episodes are reduced to the minimum of each bucket of steps.
 TRACE_POINTS = 120
-#: Episodes whose step rows one query fetches (SQLite's bound-parameter limit is far above).
+#: Arms per query of their episode ids.
 _CHUNK = 400
+#: Control steps whose rows one query fetches and holds (at most 64 episodes): 20,000 steps on 3 modules are some
+#: 120,000 clearance rows, about 25 MB as Python tuples, so memory stays flat however many traces a study draws.
+_STEP_BUDGET = 20_000
+_BATCH_EPISODES = 64
 
 # The trace's drawing box (SVG user units): clearance panel above, the interventions on their own strip below.
 _W, _H = 600, 150
@@ -253,12 +257,11 @@ def _episode_ids(store: Store, keys: set[tuple[int, int]]) -> dict[tuple[int, in
 
 
 def _load_steps(store: Store, episode_ids: list[int]) -> dict[int, _Steps]:
-    """Return the step rows of ``episode_ids``, a few hundred episodes per query."""
+    """Return the step rows of ``episode_ids`` (at most _BATCH_EPISODES per query; callers batch by steps, _batches)."""
     out: dict[int, _Steps] = {}
     with store.session() as s:
         conn = s.connection()  # Core rows: the ORM's per-row bookkeeping costs more than the query here
-        for i in range(0, len(episode_ids), _CHUNK):
-            chunk = episode_ids[i:i + _CHUNK]
+        for chunk in [episode_ids[i:i + _BATCH_EPISODES] for i in range(0, len(episode_ids), _BATCH_EPISODES)]:
             # Rows as plain tuples: numpy reads a list of Row objects element by element, 20x slower.
             st = np.array([tuple(r) for r in conn.execute(select(Step.episode_id, Step.t, Step.rejected)
                                                           .where(Step.episode_id.in_(chunk))).all()],
@@ -281,6 +284,18 @@ def _load_steps(store: Store, episode_ids: list[int]) -> dict[int, _Steps]:
                 rejected[srows[:, 1].astype(int)] = srows[:, 2] > 0
                 out[ep] = _Steps(true, rejected)
     return out
+
+
+def _batches(items: list, steps: list[int]) -> list[list]:
+    """Return ``items`` in consecutive batches of at most _STEP_BUDGET steps (``steps[i]`` is item i's) or _BATCH_EPISODES."""
+    out, cur, n = [], [], 0
+    for item, k in zip(items, steps):
+        if cur and (n + k > _STEP_BUDGET or len(cur) >= _BATCH_EPISODES):
+            out.append(cur)
+            cur, n = [], 0
+        cur.append(item)
+        n += k
+    return out + ([cur] if cur else [])
 
 
 def _pair(true_m: np.ndarray) -> np.ndarray:
@@ -424,13 +439,13 @@ def episode_drill(store: Store, arms: list[ArmData], allowance_m: float, carried
     ids = _episode_ids(store, want | want_ref)
     # The references' pairs first (a few per seed, shared by every arm of a group), then the arms' traces a chunk at
     # a time: a study's thousands of traced episodes never sit in memory as step rows all at once.
-    ref_ids = sorted({ids[k] for k in want_ref if k in ids})
+    by_id = {a.id: a for a in arms}
+    refs_wanted = sorted((ids[k], by_id[k[0]].episodes[k[1]].steps) for k in want_ref if k in ids)
     pairs: dict[int, np.ndarray] = {}
-    for i in range(0, len(ref_ids), _CHUNK):
-        pairs.update({ep: _pair(st.true_m) for ep, st in _load_steps(store, ref_ids[i:i + _CHUNK]).items()})
+    for batch in _batches([ep for ep, _ in refs_wanted], [n for _, n in refs_wanted]):
+        pairs.update({ep: _pair(st.true_m) for ep, st in _load_steps(store, batch).items()})
     jobs = [(ae, seed) for ae in out for seed in ae.traced]
-    for i in range(0, len(jobs), _CHUNK):
-        part = jobs[i:i + _CHUNK]
+    for part in _batches(jobs, [ae.arm.episodes[seed].steps for ae, seed in jobs]):
         steps = _load_steps(store, sorted({ids[(ae.arm.id, s)] for ae, s in part if (ae.arm.id, s) in ids}))
         for ae, seed in part:
             st = steps.get(ids.get((ae.arm.id, seed), -1))
