@@ -108,3 +108,28 @@ def test_show_json_derived_geometry_and_png(tmp_path):
     assert dv["warnings"] == []
     raw = png.read_bytes()
     assert raw[:8] == b"\x89PNG\r\n\x1a\n" and len(raw) > 20_000
+
+
+def test_three_errors_in_a_file_print_three_lines(tmp_path):
+    new = tmp_path / "bad.toml"
+    assert _cli("workcells", "init", "frontier_bench", new)[0] == 0
+    text = new.read_text()
+    for old, bad in (('payload = "carton"', 'payload = "cartn"'), ("max_steps = 300", "max_steps = 0"),
+                     ("place_radius_mm = 60", "place_radius_mm = -1")):
+        assert f"\n{old}\n" in text
+        text = text.replace(f"\n{old}\n", f"\n{bad}\n")
+    new.write_text(text)
+    r = CliRunner().invoke(app, ["workcells", "show", str(new)])
+    lines = r.output.strip().splitlines()
+    assert r.exit_code == 2 and len(lines) == 3, r.output
+    for line, field in zip(lines, ("'payload'", "'max_steps'", "'task.place_radius_mm'")):
+        assert line.startswith(f"error: {new}: field {field}: "), line  # each line names the file and its field
+
+
+def test_problem_lines_leave_other_messages_one_line():
+    from twoterm_cli.cli.common import problem_lines
+
+    assert problem_lines("a.toml: 2 problems:\n  - field 'x': bad\n  - field 'y': worse") == [
+        "a.toml: field 'x': bad", "a.toml: field 'y': worse"]
+    assert problem_lines("no database at x.db\nrun an experiment first") == ["no database at x.db run an experiment first"]
+    assert problem_lines("a.toml: field 'x': 2 problems:") == ["a.toml: field 'x': 2 problems:"]

@@ -93,15 +93,32 @@ def error_line(message: str, label: str = "error:", style: str = "bold red") -> 
     err.print(plain((label, style), " ", one), highlight=False, soft_wrap=True)
 
 
+def problem_lines(message: str) -> list[str]:
+    """Return the lines the CLI prints for ``message``: one per problem of a list, else the message as one line.
+
+    The library reports every problem of a file at once as ``SOURCE: N
+    problems:`` and one ``  - PROBLEM`` line each (workcell and protocol
+    files); each becomes ``SOURCE: PROBLEM``, a line that stands alone (for
+    grep, or an editor's error list).
+    """
+    first, _, rest = str(message).partition("\n")
+    head, sep, count = first.rpartition(": ")
+    items = rest.split("\n") if rest else []
+    if sep and count.endswith(" problems:") and items and all(x.startswith("  - ") for x in items):
+        return [f"{head}: {x[4:]}" for x in items]
+    return [" ".join(str(message).split("\n"))]
+
+
 def handles_errors(fn: Callable) -> Callable:
-    """Turn the library's own errors into a one-line message and exit code 2 (anything else is a bug: traceback)."""
+    """Turn the library's own errors into one-line messages (one per problem) and exit code 2 (anything else is a bug: traceback)."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
             return fn(*args, **kwargs)
         except EXPECTED_ERRORS as exc:
-            error_line(str(exc))
+            for line in problem_lines(str(exc)):
+                error_line(line)
             raise typer.Exit(2) from None
 
     return wrapper
