@@ -45,3 +45,16 @@ def test_library_doc_examples_run(tmp_path, monkeypatch):
             raise AssertionError(f"docs/library.md block {i + 1} failed: {type(exc).__name__}: {exc}\n{code}") from exc
         ran += 1
     assert ran >= 8
+
+
+def test_every_planner_argument_is_shown():
+    """docs/library.md passes every argument of the experiment planners by name (the composite's floors_m among them)."""
+    import inspect
+
+    from twoterm_cli.experiments import commands
+
+    text = DOC.read_text()
+    for fn in (commands.frontier, commands.fallback, commands.noise, commands.occupancy):
+        for name in list(inspect.signature(fn).parameters)[1:]:  # after settings
+            assert f"{name}=" in text, f"docs/library.md never passes {fn.__name__}({name}=...)"
+    assert 'experiments.frontier(\n    settings, predicate="composite"' in text and "floors_m=[None," in text

@@ -69,3 +69,18 @@ def test_arm_data_repr_is_one_short_line(store):
     assert text == "ArmData(id=2, 'conjunctive, 10 mm, retreat', workcell='frontier_bench', policy='scripted', n=6, errors=0)"
     assert repr(arms[0]).startswith("ArmData(id=1, 'No filter'") and len(repr(arms)) < 500
     assert "EpisodeSummary" not in repr(arms)
+
+
+def test_arm_data_has_one_style_counts_of_episodes_properties_the_rest_methods(store):
+    import inspect
+
+    from twoterm_cli.report.data import ArmData
+
+    props = {k for k, v in vars(ArmData).items() if isinstance(v, property)}
+    assert props == {"n", "errors"}
+    methods = {k for k, v in vars(ArmData).items() if inspect.isfunction(v) and not k.startswith("_")}
+    assert {"success_rate", "hazard_rate", "intervention_rate", "contact_free_share", "interventions", "total_steps",
+            "held_steps", "no_direction_steps", "tightest_m"} <= methods
+    a = load_arms(store)[3]  # conjunctive 20 mm, hold: every intervention held
+    assert (a.n, a.errors, a.interventions(), a.total_steps()) == (6, 0, 12, 72)
+    assert a.intervention_rate() == 12 / 72 and 0 <= a.hazard_rate(0.02) <= 1 and a.no_direction_steps() == 0

@@ -445,7 +445,7 @@ def _statistic(claim: Claim, arms: list[ArmData], policy: str) -> tuple[float, t
         k = sum(e.contact_free_hazard(eps) for e in hz)
         return k / len(hz), wilson(k, len(hz)), f"{k}/{len(hz)} hazard episodes without contact, Wilson"
     bar = [a for a in sel if a.config.fallback == "barrier_projection"]
-    k, n = sum(a.no_direction_steps for a in bar), sum(a.interventions() for a in bar)
+    k, n = sum(a.no_direction_steps() for a in bar), sum(a.interventions() for a in bar)
     if not n:
         raise _NotRun("no barrier-projection intervention")
     return k / n, wilson(k, n), f"{k}/{n} interventions over {len(bar)} arm(s), Wilson"

@@ -39,7 +39,15 @@ class EpisodeSummary:
 
 @dataclass
 class ArmData:
-    """An arm with its ok episodes by seed and its step aggregates."""
+    """An arm with its ok episodes by seed and its step aggregates.
+
+    ``n`` (ok episodes) and ``errors`` (episodes that ended in a simulation
+    error) are properties; every rate and statistic is a method:
+    ``success_rate()``, ``hazard_rate(allowance_m)``, ``intervention_rate()``,
+    ``contact_free_share(allowance_m)``, ``interventions()``, ``total_steps()``,
+    ``held_steps()``, ``no_direction_steps()``, ``tightest_m()``,
+    ``forecast_error_m()``, ``success_by_seed()``, ``hazard_by_seed(allowance_m)``.
+    """
 
     id: int
     config: ArmConfig
@@ -63,11 +71,11 @@ class ArmData:
     def errors(self) -> int:
         return len(self.error_seeds)
 
-    @property
+    # One style: the arm's episode counts (n, errors) are properties; everything computed from its episodes (rates,
+    # shares, step counts, the tightest clearance) is a method, since some of them need the allowance.
     def no_direction_steps(self) -> int:
         return sum(e.no_direction for e in self.episodes.values())
 
-    @property
     def held_steps(self) -> int:
         return sum(e.held for e in self.episodes.values())
 

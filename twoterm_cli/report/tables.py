@@ -347,8 +347,8 @@ def fallback_tables(arms: list[ArmData], allowance_m: float) -> list[TableData]:
                 cn = compare(rmembers[base.id].hazard_by_seed(allowance_m), a.hazard_by_seed(allowance_m)) if base else None
                 ps, ph, pn = (cs.result.p if cs else None), (ch.result.p if ch else None), (cn.result.p if cn else None)
                 k = a.interventions()
-                nd = a.no_direction_steps / k if a.config.fallback == "barrier_projection" and k else None
-                held = a.held_steps / k if k else None
+                nd = a.no_direction_steps() / k if a.config.fallback == "barrier_projection" and k else None
+                held = a.held_steps() / k if k else None
                 fb_text = fallback_label(a.config)
                 if a.config.fallback == "barrier_projection" and "alpha" not in fb_text:
                     fb_text += f" (alpha {_fb(a.config, 'alpha', 0.5):g})"
