@@ -432,7 +432,10 @@ def test_html_report_is_one_self_contained_page(tmp_path):
     assert {"reach", "occupancy", "frontier_frontier_bench_scripted", "fallback_frontier_bench_scripted",
             "noise_frontier_bench_scripted"} <= set(keys)
     # The paper's claims checked come first (one table per policy group), then every table, in order; provenance last.
-    assert page.tables == ["table-claims_scripted"] + [f"table-{k}" for k in keys] + ["table-provenance"]
+    # Between them and provenance, the episode tables: one per arm with episodes (tests/test_report_drill.py).
+    episodes = [t for t in page.tables if t.startswith("episodes-")]
+    assert page.tables == (["table-claims_scripted"] + [f"table-{k}" for k in keys] + episodes + ["table-provenance"])
+    assert episodes == [f"episodes-{a.id}" for a in load_arms(store) if a.n or a.errors]
     # Every image is embedded, and is a PNG; nothing refers to a network.
     assert page.imgs and all(s.startswith("data:image/png;base64,") for s in page.imgs)
     assert all(base64.b64decode(s.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n" for s in page.imgs)
