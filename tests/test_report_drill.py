@@ -220,3 +220,16 @@ def test_report_out_has_the_episode_section_and_traces_option(db, tmp_path):
     assert len(re.findall(rf'<figure id="trace-{ids["conj"]}-', page)) == 2
     bad = CliRunner().invoke(app, ["report", "--db", str(path), "--out", str(tmp_path / "x"), "--traces", "-1"])
     assert bad.exit_code == 2 and "--traces must be >= 0" in bad.output
+
+
+def test_carried_object_arms_are_scored_at_the_carried_allowance(tmp_path):
+    store = open_store(str(tmp_path / "c.db"))
+    run = store.start_run("synthetic", [])
+    arm = store.arm_id(ArmConfig("carried_soda_can", "scripted"))
+    store.record(run, arm, synthetic_record(0, steps=20, tightest=0.015))  # within 20 mm, not within 10 mm
+    arms = load_arms(store)
+    (default,) = episode_drill(store, arms, A).arms  # as build_report: the carried table's 10 mm
+    (given,) = episode_drill(store, arms, A, carried_allowance_m=A).arms  # --allowance 20: every table at 20 mm
+    assert (default.allowance_m, default.rows[0].hazard, default.traced) == (0.010, False, [])
+    assert (given.allowance_m, given.rows[0].hazard, given.traced) == (A, True, [0])
+    assert "Hazard at 10 mm" in episode_drill(store, arms, A).to_html()
