@@ -125,7 +125,8 @@ class EpisodeDrill:
                  "tables compare it with (the unfiltered arm of its workcell and policy) on the same seed: these are "
                  "the discordant pairs behind McNemar's b/c. A linked seed opens the episode's clearance trace: the "
                  "pair's simultaneous clearance (wide grey band), its two terminals (blue: terminal 0, orange: "
-                 "terminal 1) of the module that came closest, the reference's pair on the same seed (dark, dashed), the allowance (red line), hazard steps (red band) and, on their own strip below, "
+                 "terminal 1) of the module that came closest, the reference's pair on the same seed (dark, "
+                 "dashed), the allowance (red line) with the hazard steps shaded, and on their own strip below "
                  f"the steps where the filter intervened. At most {self.cap} traces per arm, discordant episodes "
                  "first, then hazardous ones, tightest first; each arm says how many it left out.</p>"]
         for ae in self.arms:
@@ -195,17 +196,15 @@ def _why(r: EpisodeRow, ref: ArmData | None, amm: str) -> str:
 def references(arms: list[ArmData]) -> dict[int, ArmData]:
     """Return, per filtered arm id, the arm the tables compare it with: the unfiltered arm of its workcell and policy."""
     out: dict[int, ArmData] = {}
-    shown = one_reference([a for a in arms if a.n])
-    by_id = {a.id: a for a in arms}
-    for group in _group(shown).values():
+    # As the tables: a second unfiltered arm of one trunk (the occupancy run's) is nobody's reference.
+    for group in _group(one_reference([a for a in arms if a.n])).values():
         base = _base(group)
         if base is None:
             continue
         for a in group:
             if a.config.filtered:
                 out[a.id] = base
-    # Arms one_reference left out (a second unfiltered arm of one trunk) are references of nothing.
-    return {k: v for k, v in out.items() if k in by_id}
+    return out
 
 
 def _allowance_for(a: ArmData, allowance_m: float, carried_allowance_m: float | None) -> float:
