@@ -148,7 +148,7 @@ class EpisodeDrill:
                 + (f"; success {su / n:.3f}, hazard {hz / n:.3f} at {amm} mm" if n else ""))
         disc = sum(r.discordant for r in ok)
         tail = (f"; {hz} hazardous" + (f", {disc} discordant vs arm {ref.id}" if ref is not None else "")
-                + f"; {len(ae.traced)} traces" + (f", {ae.left_out} linked episodes left without one (cap {self.cap})"
+                + f"; {len(ae.traced)} trace{'' if len(ae.traced) == 1 else 's'}" + (f", {ae.left_out} linked episodes left without one (cap {self.cap})"
                                                   if ae.left_out else ""))
         ref_head = f"vs reference (arm {ref.id})" if ref is not None else "vs reference"
         rows = []
