@@ -1,4 +1,4 @@
-"""Files a user hands twoterm are accepted or refused in one line naming the file (issue 28, items 3 and 5).
+"""Files a user hands twoterm are accepted or refused in one line per problem naming the file (issue 28, items 3 and 5).
 
 Workcell files, study protocols and BC checkpoints, deeply nested and then
 mutated at random (Hypothesis), each through the command a user would run:
@@ -46,13 +46,16 @@ def _cli(*args):
 
 
 def _refused_or_ok(code, output, exc, *needles):
-    """Success, or exit 2 and one line starting 'error:' that holds each needle; never an exception of twoterm's."""
+    """Success, or exit 2 and one line per problem, each starting 'error:', holding the needles; never an exception of twoterm's.
+
+    A file with several problems prints each on its own line (issue 26: "one problem per line").
+    """
     assert code in (0, 2), (code, output, repr(exc))
     assert isinstance(exc, (SystemExit, type(None))), (output, repr(exc))
     assert "Traceback" not in output
     if code == 2:
         lines = [x for x in output.splitlines() if x.strip()]
-        assert len(lines) == 1 and lines[0].startswith("error: "), output
+        assert lines and all(x.startswith("error: ") for x in lines), output
         for n in needles:
             assert n in output, (n, output)
 
