@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 from twoterm_cli.cli import app
 from twoterm_cli.policies.base import PolicyError
 from twoterm_cli.policies.bc import load_checkpoint
-from twoterm_cli.policies.bc_tasks import SHIPPED, checkpoint_file, task_of
+from twoterm_cli.policies.bc_tasks import SHIPPED, checkpoint_file, is_libero_row, task_of
 from twoterm_cli.policies.registry import make_policy_check, policy_digest, resolve
 from twoterm_cli.workcells.spec import builtin_names, load
 
@@ -57,10 +57,10 @@ def test_every_builtin_workcell_has_a_checkpoint():
             assert checkpoint_file(load(name)).endswith(".npz")
 
 
-def test_a_libero_workcell_has_no_shipped_checkpoint_and_says_so():
-    # No BC clone ships for the LIBERO tasks yet: --policy bc there is one line naming the workcell and how to train one.
-    with pytest.raises(PolicyError, match=r"no shipped BC checkpoint for workcell 'libero_frontier_bench'.*twoterm policy train"):
-        checkpoint_file(load("libero_frontier_bench"))
+def test_a_libero_workcell_without_a_checkpoint_says_so():
+    # The milk's LIBERO task has no clone: --policy bc there is one line naming the workcell and how to train one.
+    with pytest.raises(PolicyError, match=r"no shipped BC checkpoint for workcell 'libero_carried_milk'.*twoterm policy train"):
+        checkpoint_file(load("libero_carried_milk"))
 
 
 def test_an_explicit_path_wins(tmp_path):
@@ -119,7 +119,8 @@ def test_the_paper_protocol_on_bc_resolves_every_experiments_checkpoint():
         assert a.policy == "bc"
         assert a.policy_digest == load_checkpoint(checkpoint_for(load(a.workcell))).digest, a.workcell
     used = {Path(checkpoint_for(load(a.workcell))).name for a in study.arms}
-    assert used == {f for _, f in SHIPPED}  # the paper's protocol uses every shipped task, the arc bowl included
+    # The paper's protocol uses every shipped home-built task, the arc bowl included (LIBERO's: tests/test_libero_bc.py).
+    assert used == {f for w, f in SHIPPED if not is_libero_row(w)}
 
 
 def test_study_cli_takes_policy_and_an_experiment_keeps_its_own(tmp_path):

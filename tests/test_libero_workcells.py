@@ -194,28 +194,29 @@ def _box_distance(m, d, g1: int, g2: int) -> float:
 
 
 @pytest.mark.slow
-def test_scripted_policy_completes_the_frontier_bench_task_on_half_of_seeds_0_to_5(frontier):
-    """LIBERO's own success on seeds 0-5: 3 of 6 measured (11 of seeds 0-15, docs/workcells.md).
+def test_scripted_policy_completes_the_frontier_bench_task_on_most_of_seeds_0_to_15():
+    """LIBERO's own success on seeds 0-15, the range of the first (16-episode) calibration: a majority, >= 9 of 16.
 
-    Failures are grasps of the tall bottle on the floor (the fingers tip it
-    over, or the hand stops about 40 mm short of it); the scene was not
-    changed to pass.
+    The seeds were fixed before this assertion was written (the first
+    calibration's); measured 11 of 16 on the lean backend and on LIBERO's own
+    `env.step` alike, and 0.7 over seeds 0-191 (docs/workcells.md,
+    "Calibration of the LIBERO workcells"). Seeds 0-5 alone give 3 of 6, so a
+    six-seed window would not be the policy's majority. Failures are grasps of
+    the tall bottle on the floor (the fingers tip it over, or the hand stops
+    short of it); the scene was not changed to pass. Lean backend (agreeing
+    with `env.step` on success, docs/backends.md), the workcell's own
+    300-step budget; a success ends its episode early.
     """
-    from twoterm_cli.policies.scripted import ScriptedPickPlace
+    from twoterm_cli.episodes import run_episode
+    from twoterm_cli.policies.registry import make_policy
 
-    wc, policy = frontier, ScriptedPickPlace()
-    wins = []
-    for seed in range(6):
-        obs = wc.reset(seed, episode_rng(seed, LAYOUT_STREAM))
-        policy.reset(seed, wc.spec.instruction)
-        ok = False
-        for _ in range(wc.spec.max_steps):
-            obs = wc.step(policy.act(obs))
-            if wc.success():  # LIBERO's own predicate: the bottle in the basket's contain region
-                ok = True
-                break
-        wins.append(ok)
-    assert sum(wins) >= 3, wins
+    wc = Workcell(load("libero_frontier_bench"), backend="lean")
+    try:
+        pol = make_policy("scripted")
+        wins = [bool(run_episode(wc, pol, seed).record.success) for seed in range(16)]
+    finally:
+        wc.close()
+    assert sum(wins) >= 9, wins
 
 
 def _write(tmp_path, libero: str) -> str:

@@ -29,6 +29,8 @@ SHIPPED: tuple[tuple[str, str], ...] = (
     ("carried_bread", "bc_bread.npz"),
     ("carried_soda_can", "bc_soda_can.npz"),
     ("carried_cereal", "bc_cereal.npz"),
+    # LIBERO tasks (a LIBERO workcell's task is its own object, pick and goal in the suite's init state):
+    ("libero_frontier_bench", "bc_libero_frontier_bench.npz"),  # bbq sauce, scripted (libero_object task 3)
 )
 
 
@@ -45,15 +47,22 @@ def describe_task(task: tuple) -> str:
     return f"{payload} by {policy} from {xy(pick)} to {xy(place)}"
 
 
-def _tasks() -> dict[tuple, tuple[str, str]]:
+def is_libero_row(workcell: str) -> bool:
+    """Whether a :data:`SHIPPED` row's training workcell is a LIBERO one (the built-in ones are named ``libero_*``)."""
+    return workcell.startswith("libero_")
+
+
+def _tasks(libero: bool) -> dict[tuple, tuple[str, str]]:
     from ..workcells.spec import load
 
-    return {task_of(load(w)): (w, f) for w, f in SHIPPED}
+    # A home-built workcell is matched against the home-built rows only, so `--policy bc` there never reads
+    # LIBERO's files (the libero extra may not be installed); a LIBERO one against the LIBERO rows.
+    return {task_of(load(w)): (w, f) for w, f in SHIPPED if is_libero_row(w) == libero}
 
 
 def checkpoint_file(spec) -> str:
     """Return the shipped checkpoint's file name for workcell ``spec``'s task; PolicyError if none is shipped."""
-    hit = _tasks().get(task_of(spec))
+    hit = _tasks(getattr(spec, "libero", None) is not None).get(task_of(spec))
     if hit is None:
         raise PolicyError(f"no shipped BC checkpoint for workcell {spec.name!r} (task: {describe_task(task_of(spec))}); "
                           f"train one (twoterm policy train --workcell {spec.name} --out bc.npz) and use --policy bc:bc.npz")
