@@ -49,6 +49,16 @@ def test_the_libero_clone_is_its_own_arm_and_was_trained_there():
     assert policy_digest("bc", spec) == c.digest != policy_digest("bc", load("frontier_bench"))
 
 
+def test_the_libero_second_policy_has_its_own_arc_clone():
+    # The bowl task of LIBERO-Spatial, cloned from scripted_arc demos as the home-built second policy is.
+    spec = load("libero_second_policy")
+    path = resolve("bc", spec)[1]
+    c = load_checkpoint(path)
+    assert Path(path).name == "bc_libero_bowl_arc.npz" and c.meta["demo_policy"] == "scripted_arc"
+    assert c.meta["workcell"] == "libero_second_policy" and c.meta["train"]["demos"] == 200
+    assert c.digest not in {policy_digest("bc", load(w)) for w in ("libero_frontier_bench", "second_policy")}
+
+
 def test_an_explicit_path_wins_on_a_libero_workcell(tmp_path):
     p = tmp_path / "mine.npz"
     p.write_bytes((CKPT / "bc_frontier_bench.npz").read_bytes())

@@ -31,6 +31,7 @@ SHIPPED: tuple[tuple[str, str], ...] = (
     ("carried_cereal", "bc_cereal.npz"),
     # LIBERO tasks (a LIBERO workcell's task is its own object, pick and goal in the suite's init state):
     ("libero_frontier_bench", "bc_libero_frontier_bench.npz"),  # bbq sauce, scripted (libero_object task 3)
+    ("libero_second_policy", "bc_libero_bowl_arc.npz"),  # black bowl, scripted_arc (libero_spatial task 1)
 )
 
 
