@@ -199,9 +199,10 @@ def test_scripted_policy_completes_the_frontier_bench_task_on_most_of_seeds_0_to
 
     The seeds were fixed before this assertion was written (the first
     calibration's); measured 11 of 16 on the lean backend and on LIBERO's own
-    `env.step` alike, and 0.7 over seeds 0-191 (docs/workcells.md,
-    "Calibration of the LIBERO workcells"). Seeds 0-5 alone give 3 of 6, so a
-    six-seed window would not be the policy's majority. Failures are grasps of
+    `env.step` alike, 147 of seeds 0-191 (0.766), and 9 to 15 in each of the
+    twelve blocks of 16 seeds there (docs/workcells.md, "Calibration of the
+    LIBERO workcells"). Seeds 0-5 alone give 3 of 6, so a six-seed window
+    would not show the policy's majority. Failures are grasps of
     the tall bottle on the floor (the fingers tip it over, or the hand stops
     short of it); the scene was not changed to pass. Lean backend (agreeing
     with `env.step` on success, docs/backends.md), the workcell's own
