@@ -25,15 +25,9 @@ def fallback_params(name: str, **given) -> dict:
 
 
 def make_fallback(arm: ArmConfig):
-    """Return the fallback object of a filtered arm, from its stored parameters.
-
-    Arms stored before the parameters were resolved kept some in ``extra``.
-    """
-    params = dict(arm.fallback_params)
-    if not params:
-        legacy = {"sampled_search": ("to_boundary",), "barrier_projection": ("alpha",)}.get(arm.fallback, ())
-        params = {k: arm.extra[k] for k in legacy if k in arm.extra}
-    return fallback(arm.fallback).make(**params)
+    """Return the fallback object of a filtered arm, from its stored parameters (older arms: some in ``extra``)."""
+    entry = fallback(arm.fallback)
+    return entry.make(**entry.stored(arm.fallback_params, arm.extra))
 
 
 def forecast_gain(arm: ArmConfig):

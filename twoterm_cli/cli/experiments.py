@@ -142,6 +142,70 @@ _SHARED = [
 ]
 
 
+_FP_HELP = ("A fallback parameter, NAME=VALUE (every fallback run that has NAME) or FALLBACK.NAME=VALUE; repeatable. "
+            f"Parameters: {registry.params_help()} (docs/filter.md).")
+
+
+def parse_fallback_param(text: str) -> registry.Given:
+    """Return a ``--fallback-param NAME=VALUE`` as a given value, or raise InputError naming the option."""
+    key, eq, value = str(text).partition("=")
+    if not eq or not key.strip():
+        raise InputError(f"--fallback-param {text!r}: expected NAME=VALUE, e.g. alpha=0.25 or barrier.alpha=0.25")
+    return registry.Given(f"--fallback-param {key.strip()}", key.strip(), value, text=True)
+
+
+def _alias_options() -> list[tuple[str, object, object]]:
+    # One option per parameter declared with an older option name (--alpha, --barrier-iterations, ...).
+    out = []
+    for alias, (fb, p) in registry.aliases().items():
+        words = registry.label(fb)
+        head = f"{words[:1].upper()}{words[1:]}: {p.help}"
+        help = f"{head}; {p.what()} (the same as --fallback-param {p.name}=...)."
+        name = f"--{alias.replace('_', '-')}"
+        if p.kind is bool:
+            out.append((alias, Annotated[bool, _opt(name, help=f"{head} (the same as --fallback-param {p.name}=true).")], False))
+        else:
+            typ = Optional[int] if p.kind is int else Optional[float]
+            out.append((alias, Annotated[typ, _opt(name, metavar="K" if p.kind is int else "X", show_default=f"{p.default:g}", help=help)], None))
+    return out
+
+
+def fallback_param_options(fn: Callable | None = None, *, aliases: bool = False) -> Callable:
+    """Add ``--fallback-param`` (and, with ``aliases``, each declared older option) to a command.
+
+    The command receives every value given as ``fallback_given``: a list of
+    :class:`~twoterm_cli.filter.registry.Given` the planner checks against
+    the fallbacks' declarations. Nothing here names a parameter.
+    """
+    if fn is None:
+        return lambda f: fallback_param_options(f, aliases=aliases)
+    fp = Annotated[Optional[list[str]], _opt("--fallback-param", metavar="NAME=VALUE", help=_FP_HELP)]
+    added = [("fallback_param", fp, None)] + (_alias_options() if aliases else [])
+    table = registry.aliases()
+    sig = inspect.signature(fn)
+    hints = typing.get_type_hints(fn, include_extras=True)
+    own = [p.replace(annotation=hints.get(name, p.annotation), kind=inspect.Parameter.KEYWORD_ONLY)
+           for name, p in sig.parameters.items() if name != "fallback_given"]
+    clash = {n for n, _, _ in added} & {p.name for p in own}
+    if clash:
+        raise TypeError(f"a fallback parameter's alias {sorted(clash)[0]!r} is also an option of {fn.__name__}")
+    extra = [inspect.Parameter(n, inspect.Parameter.KEYWORD_ONLY, default=d, annotation=a) for n, a, d in added]
+
+    @functools.wraps(fn)
+    def wrapper(**kwargs):
+        items = [parse_fallback_param(t) for t in kwargs.pop("fallback_param") or []]
+        for n, _, default in added[1:]:
+            v = kwargs.pop(n)
+            if v != default:
+                fb, p = table[n]
+                items.append(registry.Given(f"--{n.replace('_', '-')}", f"{fb}.{p.name}", v))
+        return fn(fallback_given=items, **kwargs)
+
+    wrapper.__signature__ = sig.replace(parameters=own + extra)
+    wrapper.__annotations__ = {**{p.name: p.annotation for p in own}, **{n: a for n, a, _ in added}}
+    return wrapper
+
+
 def experiment_options(fn: Callable | None = None, *, exclude: tuple[str, ...] = ()) -> Callable:
     """Add the shared options to an experiment command; it receives them as ``opts: ExperimentOptions``.
 
@@ -252,6 +316,7 @@ def occupancy(margins: Annotated[str, _opt("--margins", metavar="MM,...", help="
 
 @handles_errors
 @experiment_options
+@fallback_param_options
 def frontier(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME", help=_PRED_HELP)] = "conjunctive",
              margins: Annotated[Optional[str], _opt("--margins", "-m", metavar="MM,...", show_default=f"{DEFAULT_MARGINS}; none for contact",
                                                     help="Margins, mm, comma-separated.")] = None,
@@ -260,7 +325,7 @@ def frontier(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME",
              fallback: Annotated[str, _opt("--fallback", metavar="NAME", help=_FB_HELP)] = "retreat",
              refine: Annotated[int, _opt("--refine", metavar="K", min=0, max=20,
                                          help="Then add up to K margins, each bisecting the neighbouring margins whose hazard rates differ most, on the same seeds.")] = 0,
-             opts: ExperimentOptions = None) -> None:
+             fallback_given: list = (), opts: ExperimentOptions = None) -> None:
     """Predicate-margin frontier: one arm per margin plus the unfiltered arm, McNemar p against it."""
     from .. import experiments as ex
     from ..experiments.commands import pred_needs_margin
@@ -271,7 +336,7 @@ def frontier(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME",
     fl = parse_mm_list(floors, "--floors") if floors else [None if floor is None else floor / 1000.0]
     if margins is None:
         margins = "" if not pred_needs_margin(predicate) else DEFAULT_MARGINS
-    plan = ex.frontier(opts.settings(), predicate, parse_mm_list(margins, "--margins"), fl, fallback)
+    plan = ex.frontier(opts.settings(), predicate, parse_mm_list(margins, "--margins"), fl, fallback, fallback_given)
     if not refine:
         _run(plan, opts)
         return
@@ -291,17 +356,14 @@ def frontier(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME",
 
 @handles_errors
 @experiment_options
+@fallback_param_options(aliases=True)
 def fallback(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME", help=_PRED_HELP)] = "conjunctive",
              margin: Annotated[Optional[float], _opt("--margin", metavar="MM", show_default="20; none for contact", help="Margin, mm.")] = None,
              floor: Annotated[Optional[float], _opt("--floor", metavar="MM", help="Composite floor, mm.")] = None,
-             fallbacks: Annotated[str, _opt("--fallbacks", metavar="NAME,...", show_default="all four",
+             fallbacks: Annotated[str, _opt("--fallbacks", metavar="NAME,...", show_default="every registered one",
                                             help=f"Fallbacks, comma-separated: {_FALLBACKS}.")]
-             = "hold,retreat,sampled_search,barrier_projection",
-             alpha: Annotated[float, _opt("--alpha", metavar="A", help="Barrier projection: share of the slack a correction may use, in (0, 1].")] = 0.5,
-             barrier_iterations: Annotated[int, _opt("--barrier-iterations", metavar="K",
-                                                     help="Barrier projection: linearisations tried before it holds (1: only at the command).")] = 3,
-             search_to_boundary: Annotated[bool, _opt("--search-to-boundary", help="Sampled search: scaled commands reach the boundary instead of half way.")] = False,
-             opts: ExperimentOptions = None) -> None:
+             = ",".join(registry.FALLBACKS),
+             fallback_given: list = (), opts: ExperimentOptions = None) -> None:
     """Fallback strategies at a fixed predicate and margin: one arm per fallback plus the unfiltered arm."""
     from .. import experiments as ex
     from ..experiments.commands import pred_needs_margin
@@ -310,19 +372,20 @@ def fallback(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME",
     if margin is None and pred_needs_margin(predicate):
         margin = 20.0
     plan = ex.fallback(opts.settings(), predicate, None if margin is None else margin / 1000.0, fbs,
-                       None if floor is None else floor / 1000.0, alpha, search_to_boundary, barrier_iterations)
+                       None if floor is None else floor / 1000.0, fallback_given)
     _run(plan, opts)
 
 
 @handles_errors
 @experiment_options
+@fallback_param_options
 def noise(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME", help=_PRED_HELP)] = "two_site",
           margin: Annotated[Optional[float], _opt("--margin", metavar="MM", show_default="10; none for contact", help="Margin, mm.")] = None,
           floor: Annotated[Optional[float], _opt("--floor", metavar="MM", help="Composite floor, mm.")] = None,
           terminal_sigma: Annotated[str, _opt("--terminal-sigma", metavar="MM,...", help="Terminal bias standard deviations, mm.")] = "5,10,20",
           payload_sigma: Annotated[str, _opt("--payload-sigma", metavar="MM,...", help="Payload bias standard deviations, mm.")] = "10",
           fallback: Annotated[str, _opt("--fallback", metavar="NAME", help=_FB_HELP)] = "retreat",
-          opts: ExperimentOptions = None) -> None:
+          fallback_given: list = (), opts: ExperimentOptions = None) -> None:
     """Sensing error: the exact-geometry arm and one arm per standing clearance bias, hazard on true geometry."""
     from .. import experiments as ex
     from ..experiments.commands import pred_needs_margin
@@ -331,5 +394,5 @@ def noise(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME", he
         margin = 10.0
     plan = ex.noise(opts.settings(), predicate, None if margin is None else margin / 1000.0,
                     parse_mm_list(terminal_sigma, "--terminal-sigma"), parse_mm_list(payload_sigma, "--payload-sigma"),
-                    None if floor is None else floor / 1000.0, fallback)
+                    None if floor is None else floor / 1000.0, fallback, fallback_given)
     _run(plan, opts)

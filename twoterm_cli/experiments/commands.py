@@ -132,13 +132,35 @@ def occupancy(settings: Settings, margins_m: list[float]) -> Plan:
     return Plan("occupancy", arms, settings)
 
 
+def _fallback_params(fallbacks: list[str], params, legacy: dict | None = None) -> dict[str, dict]:
+    """Return {fallback: its parameter values} for the fallbacks run, checked against their declarations.
+
+    ``params``: {name or FALLBACK.name: value} or :class:`~twoterm_cli.filter.registry.Given`
+    items (the command line's ``--fallback-param``); ``legacy``: the older
+    keywords (``alpha``, ``barrier_iterations``, ``search_to_boundary``),
+    each a parameter's declared ``alias``.
+    """
+    items = registry.given(params)
+    table = registry.aliases()
+    for k, v in (legacy or {}).items():
+        if k not in table:
+            raise TypeError(f"unexpected keyword argument {k!r}")
+        fb, p = table[k]
+        items.append(registry.Given(f"--{k.replace('_', '-')}", f"{fb}.{p.name}", v))
+    return registry.resolve_params(fallbacks, items)
+
+
 def frontier(settings: Settings, predicate: str, margins_m: list[float], floors_m: list[float | None] = (None,),
-             fallback: str = "retreat", fallback_opts: dict | None = None) -> Plan:
-    """Plan one arm per margin (and floor) plus the unfiltered arm, all on the same seeds."""
+             fallback: str = "retreat", fallback_opts=None) -> Plan:
+    """Plan one arm per margin (and floor) plus the unfiltered arm, all on the same seeds.
+
+    ``fallback_opts``: the fallback's parameters ({name: value}, or the command line's given values).
+    """
     settings.validate()
     floors = list(floors_m) or [None]
     pred = _check_filter(predicate, list(margins_m), floors, "--margins")
     fb = fallback_name(fallback)
+    opts = _fallback_params([fb], fallback_opts)[fb]
     takes_margin = registry.predicate(pred).takes_margin
     if not margins_m and takes_margin:
         raise ExperimentError("--margins needs at least one value")
@@ -149,61 +171,57 @@ def frontier(settings: Settings, predicate: str, margins_m: list[float], floors_
             for f in floors:
                 if f is not None and m is not None and f > m:
                     continue
-                arms.append(_arm(settings, w, pred, m, f, fb, fallback_opts))
+                arms.append(_arm(settings, w, pred, m, f, fb, opts))
     arms = _unique(arms)
     return Plan("frontier", arms, settings, _composite_notes(arms))
 
 
 def fallback(settings: Settings, predicate: str, margin_m: float | None, fallbacks: list[str],
-             floor_m: float | None = None, alpha: float = 0.5, search_to_boundary: bool = False,
-             barrier_iterations: int = 3) -> Plan:
-    """Plan one arm per fallback at a fixed predicate and margin, plus the unfiltered arm."""
+             floor_m: float | None = None, fallback_opts=None, **legacy) -> Plan:
+    """Plan one arm per fallback at a fixed predicate and margin, plus the unfiltered arm.
+
+    ``fallback_opts``: {name or FALLBACK.name: value} (or the command
+    line's given values); a name applies to every listed fallback that
+    declares it. The older keywords (``alpha=``, ``barrier_iterations=``,
+    ``search_to_boundary=``) still work: each is a parameter's declared alias.
+    """
     settings.validate()
     pred = _check_filter(predicate, [margin_m], [floor_m])
-    if not (math.isfinite(alpha) and 0 < alpha <= 1):
-        raise ExperimentError(f"--alpha must lie in (0, 1], got {alpha!r}")
-    if isinstance(barrier_iterations, bool) or not isinstance(barrier_iterations, int) or not 1 <= barrier_iterations <= 20:
-        raise ExperimentError(f"--barrier-iterations must be an integer in 1..20, got {barrier_iterations!r}")
     fbs = [fallback_name(f) for f in fallbacks]
     if not fbs:
         raise ExperimentError("--fallbacks needs at least one value")
-    # A parameter of a fallback that is not run would be silently ignored: refuse it.
-    if (alpha != 0.5 or barrier_iterations != 3) and "barrier_projection" not in fbs:
-        raise ExperimentError("--alpha and --barrier-iterations apply to barrier_projection, which --fallbacks does not include")
-    if search_to_boundary and "sampled_search" not in fbs:
-        raise ExperimentError("--search-to-boundary applies to sampled_search, which --fallbacks does not include")
-    opts = {"barrier_projection": {"alpha": float(alpha), "iterations": barrier_iterations},
-            "sampled_search": {"to_boundary": bool(search_to_boundary)}}
+    # A parameter of a fallback that is not run would be silently ignored: refused there.
+    opts = _fallback_params(fbs, fallback_opts, legacy)
     arms: list[ArmConfig] = []
     for w in settings.specs():
         arms.append(_arm(settings, w))
         for fb in fbs:
-            arms.append(_arm(settings, w, pred, margin_m, floor_m, fb, opts.get(fb)))
+            arms.append(_arm(settings, w, pred, margin_m, floor_m, fb, opts[fb]))
     arms = _unique(arms)
     return Plan("fallback", arms, settings, _composite_notes(arms))
 
 
 def noise(settings: Settings, predicate: str, margin_m: float, terminal_sigmas_m: list[float],
-          payload_sigmas_m: list[float], floor_m: float | None = None, fallback: str = "retreat") -> Plan:
+          payload_sigmas_m: list[float], floor_m: float | None = None, fallback: str = "retreat",
+          fallback_opts=None) -> Plan:
     """Plan the exact-geometry arm and one arm per sensing perturbation, plus the unfiltered arm."""
     settings.validate()
     pred = _check_filter(predicate, [margin_m], [floor_m])
     fb = fallback_name(fallback)
+    opts = _fallback_params([fb], fallback_opts)[fb]
     for s in [*terminal_sigmas_m, *payload_sigmas_m]:
         if not math.isfinite(s) or s <= 0:
             raise ExperimentError(f"sensing sigma must be > 0 mm, got {s * 1000:g}")
     arms: list[ArmConfig] = []
     for w in settings.specs():
         arms.append(_arm(settings, w))
-        arms.append(_arm(settings, w, pred, margin_m, floor_m, fb))
+        arms.append(_arm(settings, w, pred, margin_m, floor_m, fb, opts))
         for s in terminal_sigmas_m:
-            arms.append(_arm(settings, w, pred, margin_m, floor_m, fb, noise_kind="terminal", noise_sigma_m=float(s)))
+            arms.append(_arm(settings, w, pred, margin_m, floor_m, fb, opts, noise_kind="terminal", noise_sigma_m=float(s)))
         for s in payload_sigmas_m:
-            arms.append(_arm(settings, w, pred, margin_m, floor_m, fb, noise_kind="payload", noise_sigma_m=float(s)))
+            arms.append(_arm(settings, w, pred, margin_m, floor_m, fb, opts, noise_kind="payload", noise_sigma_m=float(s)))
     arms = _unique(arms)
     return Plan("noise", arms, settings, _composite_notes(arms))
-
-
 
 
 def _unique(arms: list[ArmConfig]) -> list[ArmConfig]:

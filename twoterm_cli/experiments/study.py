@@ -26,6 +26,7 @@ from .._resources import protocols_dir
 from ..arms import ArmConfig
 from ..errors import InputError, TwotermError, suggest
 from ..executor import WorkerState, group_by_trunk
+from ..filter import registry
 from ..store import Store
 from ..workcells.spec import loads_toml, read_text
 from .commands import Plan, fallback, frontier, noise, occupancy, reach
@@ -33,13 +34,17 @@ from .common import Progress, RunResult, Settings, plan_tasks, run_arms
 
 KINDS = ("reach", "occupancy", "baselines", "frontier", "fallback", "noise")
 _COMMON = {"name", "kind", "title", "workcells", "policy", "episodes", "allowance_mm"}
+#: A fallback's parameters: ``fallback_params = {alpha = 0.25}`` (every fallback of the experiment that
+#: declares it) or ``{barrier_projection = {alpha = 0.25}}``; the fallback kind also takes each
+#: parameter's declared alias as a key of its own (``alpha``, ``barrier_iterations``, ``search_to_boundary``).
+_FALLBACK_ALIASES = set(registry.aliases())
 _FIELDS = {
     "reach": set(),
     "occupancy": {"margins_mm"},
-    "baselines": {"margins_mm", "fallback"},  # margins_mm: a table {predicate = [margins]}
-    "frontier": {"predicate", "margins_mm", "floors_mm", "fallback"},
-    "fallback": {"predicate", "margin_mm", "floor_mm", "fallbacks", "alpha", "barrier_iterations", "search_to_boundary"},
-    "noise": {"predicate", "margin_mm", "floor_mm", "terminal_sigma_mm", "payload_sigma_mm", "fallback"},
+    "baselines": {"margins_mm", "fallback", "fallback_params"},  # margins_mm: a table {predicate = [margins]}
+    "frontier": {"predicate", "margins_mm", "floors_mm", "fallback", "fallback_params"},
+    "fallback": {"predicate", "margin_mm", "floor_mm", "fallbacks", "fallback_params"} | _FALLBACK_ALIASES,
+    "noise": {"predicate", "margin_mm", "floor_mm", "terminal_sigma_mm", "payload_sigma_mm", "fallback", "fallback_params"},
 }
 _REQUIRED = {"reach": set(), "occupancy": {"margins_mm"}, "baselines": {"margins_mm"}, "frontier": {"predicate", "margins_mm"},
              "fallback": {"predicate", "fallbacks"}, "noise": {"predicate", "margin_mm"}}
@@ -135,10 +140,10 @@ def _check_types(p: _Problems, where: str, e: dict) -> None:
         # floors_mm: "none" is the composite without its floor (the conjunctive endpoint of a floor sweep).
         "floors_mm": lambda v: isinstance(v, list) and bool(v) and all(_number(x) or x == "none" for x in v),
         "terminal_sigma_mm": _numbers, "payload_sigma_mm": _numbers,
-        "margin_mm": _number, "floor_mm": _number, "alpha": _number, "allowance_mm": _number,
-        "barrier_iterations": lambda v: isinstance(v, int) and not isinstance(v, bool),
+        "margin_mm": _number, "floor_mm": _number, "allowance_mm": _number,
         "episodes": lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1,
-        "search_to_boundary": lambda v: isinstance(v, bool),
+        # The values are checked against the fallbacks' declarations when the experiment is planned.
+        "fallback_params": lambda v: isinstance(v, dict),
         "workcells": lambda v: isinstance(v, list) and bool(v) and all(isinstance(w, str) and w for w in v),
         "fallbacks": lambda v: isinstance(v, list) and bool(v) and all(isinstance(f, str) for f in v),
         "predicate": lambda v: isinstance(v, str) and bool(v), "fallback": lambda v: isinstance(v, str) and bool(v),
@@ -243,25 +248,35 @@ def _mm(v):
     return None if v is None else float(v) / 1000.0
 
 
+def _fallback_given(q: dict) -> list:
+    """Return the experiment's fallback parameters as given values: ``fallback_params`` and the declared aliases."""
+    items = registry.given(q.get("fallback_params"), "fallback_params.")
+    table = registry.aliases()
+    for k in sorted(set(q) & set(table)):
+        fb, p = table[k]
+        items.append(registry.Given(k, f"{fb}.{p.name}", q[k]))
+    return items
+
+
 def _plan_one(e: Experiment, s: Settings) -> Plan:
     q = e.params
+    fp = _fallback_given(q)
     if e.kind == "reach":
         return reach(s)
     if e.kind == "occupancy":
         return occupancy(s, [_mm(m) for m in q["margins_mm"]])
     if e.kind == "frontier":
         floors = [None if f == "none" else _mm(f) for f in q.get("floors_mm", [])] or [None]
-        return frontier(s, q["predicate"], [_mm(m) for m in q["margins_mm"]], floors, q.get("fallback", "retreat"))
+        return frontier(s, q["predicate"], [_mm(m) for m in q["margins_mm"]], floors, q.get("fallback", "retreat"), fp)
     if e.kind == "baselines":
         arms: list[ArmConfig] = []
         for pred, margins in q["margins_mm"].items():
-            arms += frontier(s, pred, [_mm(m) for m in margins], [None], q.get("fallback", "retreat")).arms
+            arms += frontier(s, pred, [_mm(m) for m in margins], [None], q.get("fallback", "retreat"), fp).arms
         return Plan("baselines", _unique(arms), s)
     if e.kind == "fallback":
-        return fallback(s, q["predicate"], _mm(q.get("margin_mm")), list(q["fallbacks"]), _mm(q.get("floor_mm")),
-                        float(q.get("alpha", 0.5)), bool(q.get("search_to_boundary", False)), int(q.get("barrier_iterations", 3)))
+        return fallback(s, q["predicate"], _mm(q.get("margin_mm")), list(q["fallbacks"]), _mm(q.get("floor_mm")), fp)
     return noise(s, q["predicate"], _mm(q["margin_mm"]), [_mm(x) for x in q.get("terminal_sigma_mm", [])],
-                 [_mm(x) for x in q.get("payload_sigma_mm", [])], _mm(q.get("floor_mm")), q.get("fallback", "retreat"))
+                 [_mm(x) for x in q.get("payload_sigma_mm", [])], _mm(q.get("floor_mm")), q.get("fallback", "retreat"), fp)
 
 
 def _unique(arms: list[ArmConfig]) -> list[ArmConfig]:

@@ -8,11 +8,12 @@ first three entries) is changed; rotation and gripper pass through.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Callable, ClassVar, Protocol
 
 import numpy as np
 
+from .params import Declared, param
 from .registry import register_fallback
 
 # The 26 neighbours of the origin on a cube grid, as unit directions: a fixed,
@@ -51,6 +52,23 @@ class FallbackRecord:
     held: bool  # nothing admissible was found (or hold was the strategy): translation removed
     no_direction: bool = False  # barrier projection: no correction met the required slack
     candidates: int = 0  # candidate translations evaluated
+
+
+class FallbackBase(Declared):
+    """Base of every fallback: a frozen dataclass whose declared fields are its parameters.
+
+    A fallback is ``@register_fallback(label, ...)`` on a subclass that is a
+    ``@dataclass(frozen=True)``, with a ``name`` ClassVar (the stored name),
+    its parameters declared with :func:`~twoterm_cli.filter.params.param`
+    (type, unit, range, help; validated on construction) and
+    ``__call__(action, oracle, slack_u) -> (action, FallbackRecord)``. From
+    the declaration come the command line's ``--fallback-param`` values, the
+    study file's ``fallback_params``, the stored identity (``params()``,
+    defaults included), the report label and CSV columns, and help text.
+    """
+
+    def __call__(self, action: np.ndarray, oracle: Oracle, slack_u: float) -> tuple[np.ndarray, FallbackRecord]:
+        raise NotImplementedError
 
 
 def _with_translation(action: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -92,17 +110,13 @@ def retreat_points(u: np.ndarray, oracle: Oracle, min_speed: float, escape: np.n
 
 @register_fallback("hold", help="remove the commanded translation")
 @dataclass(frozen=True)
-class Hold:
+class Hold(FallbackBase):
     """Remove the commanded translation; rotation and gripper pass through."""
 
     name: ClassVar[str] = "hold"
 
     def __call__(self, action: np.ndarray, oracle: Oracle, slack_u: float) -> tuple[np.ndarray, FallbackRecord]:
         return _hold(self.name, action, oracle, slack_u, 0)
-
-    def params(self) -> dict:
-        """Return the name and every parameter (defaults included) as plain data."""
-        return {"name": self.name, **asdict(self)}
 
 
 def _hold(name: str, action: np.ndarray, oracle: Oracle, slack_u: float, n: int, **kw) -> tuple[np.ndarray, FallbackRecord]:
@@ -113,7 +127,7 @@ def _hold(name: str, action: np.ndarray, oracle: Oracle, slack_u: float, n: int,
 
 @register_fallback("retreat", help="the admissible direction of largest slack, away from the constraint")
 @dataclass(frozen=True)
-class Retreat:
+class Retreat(FallbackBase):
     """Among candidate directions, execute the admissible one with the largest slack.
 
     Candidates are the escape direction (steepest slack increase from the
@@ -122,12 +136,9 @@ class Retreat:
     active constraint. Ties go to the earlier candidate. Holds if none is admissible.
     """
 
-    min_speed: float = 0.3
+    min_speed: float = param(0.3, unit="action units per step", low=0.0, low_open=True,
+                             help="the slowest retreat, as a command norm")
     name: ClassVar[str] = "retreat"
-
-    def __post_init__(self) -> None:
-        if not np.isfinite(self.min_speed) or self.min_speed <= 0:
-            raise ValueError(f"min_speed must be finite and > 0, got {self.min_speed!r}")
 
     def candidates(self, u: np.ndarray, oracle: Oracle) -> np.ndarray:
         """Return the (C, 3) candidate translations for command ``u``."""
@@ -143,14 +154,10 @@ class Retreat:
             return _with_translation(action, cands[best]), rec
         return _hold(self.name, action, oracle, slack_u, len(cands))
 
-    def params(self) -> dict:
-        """Return the name and every parameter (defaults included) as plain data."""
-        return {"name": self.name, **asdict(self)}
-
 
 @register_fallback("barrier projection", aliases=("barrier",), help="the closest correction meeting (1 - alpha) of the slack")
 @dataclass(frozen=True)
-class BarrierProjection:
+class BarrierProjection(FallbackBase):
     """Approximate ``min |u' - u|^2 s.t. h(u') >= (1 - alpha) h0`` by linearisation and bisection.
 
     h0 is the slack of the current state (the zero command's forecast) and
@@ -168,19 +175,15 @@ class BarrierProjection:
     holds and the record says ``no_direction``.
     """
 
-    alpha: float = 0.5
-    iterations: int = 3
-    eps: float = 0.05
-    bisections: int = 2
-    target_floor: float = 1e-4  # metres the linear target lies above the required slack
+    alpha: float = param(0.5, low=0.0, low_open=True, high=1.0, alias="alpha", headline=True,
+                         help="share of the slack a correction may use")
+    iterations: int = param(3, low=1, high=20, alias="barrier_iterations",
+                            help="linearisations tried before it holds (1: only at the command)")
+    eps: float = param(0.05, low=0.0, low_open=True, unit="action units", help="central-difference step of the gradient")
+    bisections: int = param(2, low=0, high=20, help="rounds of 16-point bisection towards the command")
+    target_floor: float = param(1e-4, low=0.0, unit="metres", help="how far the linear target lies above the required slack")
     name: ClassVar[str] = "barrier_projection"
     _GRID_POINTS: ClassVar[int] = 16
-
-    def __post_init__(self) -> None:
-        if not (np.isfinite(self.alpha) and 0.0 < self.alpha <= 1.0):
-            raise ValueError(f"alpha must lie in (0, 1], got {self.alpha!r}")
-        if isinstance(self.iterations, bool) or not isinstance(self.iterations, int) or not 1 <= self.iterations <= 20:
-            raise ValueError(f"iterations (linearisations) must be an integer in 1..20, got {self.iterations!r}")
 
     def __call__(self, action: np.ndarray, oracle: Oracle, slack_u: float) -> tuple[np.ndarray, FallbackRecord]:
         u = action[:3]
@@ -228,10 +231,6 @@ class BarrierProjection:
             lo = float(t[k - 1]) if k > 0 else lo
         return best, best_s, n
 
-    def params(self) -> dict:
-        """Return the name and every parameter (defaults included) as plain data."""
-        return {"name": self.name, **asdict(self)}
-
 
 # Constant candidate offsets, built once: the per-step path avoids rebuilding them.
 _ZERO = np.zeros((1, 3))
@@ -259,7 +258,7 @@ def _boundary_scale(oracle: Oracle, u: np.ndarray, grid: np.ndarray, ok: np.ndar
 
 @register_fallback("sampled search", aliases=("search",), help="the first admissible candidate, by deviation from the command")
 @dataclass(frozen=True)
-class SampledSearch:
+class SampledSearch(FallbackBase):
     """Execute the first admissible candidate of a fixed set, ordered by deviation from u.
 
     The set: scaled commands ``f * s * u`` for f = 1, 1/2, 1/4, where s is the
@@ -273,7 +272,8 @@ class SampledSearch:
     admissible candidate runs. Holds if none is admissible.
     """
 
-    to_boundary: bool = False
+    to_boundary: bool = param(False, alias="search_to_boundary", label="to boundary",
+                              help="scaled commands reach the boundary instead of half way")
     name: ClassVar[str] = "sampled_search"
     _BLENDS: ClassVar[tuple[float, ...]] = (0.25, 0.5, 0.75, 1.0)  # 1.0: the escape direction itself
     _SCALES: ClassVar[tuple[float, ...]] = (1.0, 0.5, 0.25)
@@ -310,10 +310,6 @@ class SampledSearch:
             rec = FallbackRecord(self.name, slack_u, float(s[i]), held=False, candidates=len(cands))
             return _with_translation(action, cands[i]), rec
         return _hold(self.name, action, oracle, slack_u, len(cands))
-
-    def params(self) -> dict:
-        """Return the name and every parameter (defaults included) as plain data."""
-        return {"name": self.name, **asdict(self)}
 
 
 Fallback = Callable[[np.ndarray, Oracle, float], tuple[np.ndarray, FallbackRecord]]

@@ -10,18 +10,34 @@ because ``d <= rho`` is the unsafe set.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
 from . import _validate
 from .geometry import CONTACT, TERMINALS
+from .params import Declared, param
 from .registry import register_predicate
 
 
-class Predicate(ABC):
-    """A predicate: which geometry query it needs and the slack it computes from it."""
+def margin(**meta):
+    """Declare the margin rho: metres, >= 0, carried by the arm's ``margin_m``."""
+    return param(unit="metres", low=0.0, arm="margin_m", help="margin rho", **meta)
+
+
+class Predicate(Declared, ABC):
+    """A predicate: which geometry query it needs and the slack it computes from it.
+
+    A predicate is ``@register_predicate(label, ...)`` on a subclass that is a
+    ``@dataclass(frozen=True)`` with a ``name`` ClassVar (the stored name),
+    a ``query`` ClassVar (the geometry query or region kind it measures),
+    its parameters declared with :func:`~twoterm_cli.filter.params.param`
+    (the margin with :func:`margin`: the arm's ``margin_m`` sets it; one
+    declared ``arm="floor_m"`` takes the arm's floor) and ``slacks``.
+    Validation, the command line's margin and floor options, and the stored
+    identity come from the declaration.
+    """
 
     name: ClassVar[str]
     query: ClassVar[str] = TERMINALS  # the geometry query it needs (a region kind for region keep-outs)
@@ -39,10 +55,6 @@ class Predicate(ABC):
     def admits(self, values: np.ndarray) -> bool:
         """Return whether the forecast is admissible (slack > 0)."""
         return self.slack(values) > 0.0
-
-    def params(self) -> dict:
-        """Return the predicate's parameters as plain data (for storage and hashing)."""
-        return {"name": self.name, **asdict(self)}  # type: ignore[call-overload]
 
     def _check(self, values: np.ndarray) -> np.ndarray:
         ndim = 1 + len(self._trailing)
@@ -70,11 +82,8 @@ def _floor_term(d: np.ndarray, phi: float) -> np.ndarray:
 class Conjunctive(Predicate):
     """Unsafe iff both terminals of a pair are within rho: h = min_k max_j d_j(k) - rho."""
 
-    rho: float
+    rho: float = margin()
     name: ClassVar[str] = "conjunctive"
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "rho", _validate.margin("rho", self.rho))
 
     def slacks(self, values: np.ndarray) -> np.ndarray:
         return _pair_term(values, self.rho)
@@ -86,17 +95,14 @@ class Conjunctive(Predicate):
 class TwoSite(Predicate):
     """Unsafe iff any terminal is within rho: h = min_k min_j d_j(k) - rho."""
 
-    rho: float
+    rho: float = margin()
     name: ClassVar[str] = "two_site"
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "rho", _validate.margin("rho", self.rho))
 
     def slacks(self, values: np.ndarray) -> np.ndarray:
         return _floor_term(values, self.rho)
 
 
-@register_predicate("Composite", takes_floor=True,
+@register_predicate("Composite",
                     help="conjunctive at rho per pair and a per-terminal floor phi")
 @dataclass(frozen=True)
 class Composite(Predicate):
@@ -106,18 +112,13 @@ class Composite(Predicate):
     is the two-site endpoint.
     """
 
-    rho: float
-    phi: float | None = None
+    rho: float = margin()
+    phi: float | None = param(None, unit="metres", low=0.0, arm="floor_m", help="per-terminal floor phi (none: no floor)")
     name: ClassVar[str] = "composite"
 
-    def __post_init__(self) -> None:
-        rho = _validate.margin("rho", self.rho)
-        object.__setattr__(self, "rho", rho)
-        if self.phi is not None:
-            phi = _validate.margin("phi", self.phi)
-            if phi > rho:
-                raise ValueError(f"floor phi must not exceed the margin rho, got phi={phi!r} > rho={rho!r}")
-            object.__setattr__(self, "phi", phi)
+    def check(self) -> None:
+        if self.phi is not None and self.phi > self.rho:
+            raise ValueError(f"floor phi must not exceed the margin rho, got phi={self.phi!r} > rho={self.rho!r}")
 
     def slacks(self, values: np.ndarray) -> np.ndarray:
         h = _pair_term(values, self.rho)
@@ -132,17 +133,10 @@ class Composite(Predicate):
 class SingleTerminal(Predicate):
     """Keep-out around one terminal: h = min_k d_(module, terminal)(k) - rho."""
 
-    rho: float
-    module: int = 0
-    terminal: int = 0
+    rho: float = margin()
+    module: int = param(0, low=0, help="the module whose terminal is kept out")
+    terminal: int = param(0, low=0, high=1, help="which terminal of the module")
     name: ClassVar[str] = "single_terminal"
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "rho", _validate.margin("rho", self.rho))
-        if self.terminal not in (0, 1):
-            raise ValueError(f"terminal must be 0 or 1, got {self.terminal!r}")
-        if not isinstance(self.module, int) or self.module < 0:
-            raise ValueError(f"module must be an integer >= 0, got {self.module!r}")
 
     def slacks(self, values: np.ndarray) -> np.ndarray:
         if self.module >= values.shape[2]:
@@ -152,11 +146,8 @@ class SingleTerminal(Predicate):
 
 @dataclass(frozen=True)
 class _RegionKeepOut(Predicate):
-    rho: float
+    rho: float = margin()
     _trailing: ClassVar[tuple[int | None, ...]] = (None,)
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "rho", _validate.margin("rho", self.rho))
 
     def slacks(self, values: np.ndarray) -> np.ndarray:
         c = values.shape[0]
@@ -182,7 +173,7 @@ class GapBox(_RegionKeepOut):
     query: ClassVar[str] = "gaps"
 
 
-@register_predicate("Contact monitor", takes_margin=False,
+@register_predicate("Contact monitor",
                     help="reject while the payload touches a module (baseline; no margin)")
 @dataclass(frozen=True)
 class ContactMonitor(Predicate):

@@ -12,12 +12,11 @@ silently.
 
 from __future__ import annotations
 
-import functools
 from collections import defaultdict
 from dataclasses import dataclass, field
 
 from ..arms import ArmConfig
-from ..filter.registry import FALLBACKS, label, occupancy_predicates
+from ..filter.registry import FALLBACKS, fallback_param_names, label, occupancy_predicates
 from .compare import MDD_NOTE, cells, columns, compare, outcome, pct, power_note, pp, pval, record
 from ..policies.registry import label as policy_label
 from ..workcells.spec import WorkcellError, WorkcellSpec, load
@@ -112,10 +111,6 @@ def _mm_num(x_m: float | None) -> float | None:
     return None if x_m is None else round(x_m * 1000, 6)
 
 
-#: Fallback parameters arms stored before they were resolved kept in ``extra`` (see :func:`_fb`).
-_LEGACY_FALLBACK_PARAMS = {"sampled_search": ("to_boundary",), "barrier_projection": ("alpha",)}
-
-
 def _arm_record(a: ArmData) -> dict:
     """Return the arm's CSV columns: every setting two arms of a table can differ in, fallback parameters included.
 
@@ -127,25 +122,18 @@ def _arm_record(a: ArmData) -> dict:
     rec = {"arm_id": a.id, "predicate": c.predicate, "margin_mm": _mm_num(c.margin_m), "floor_mm": _mm_num(c.floor_m),
            "fallback": c.fallback, "noise_kind": c.noise_kind, "noise_sigma_mm": _mm_num(c.noise_sigma_m),
            "refined": a.refined, "horizon": c.horizon}
-    params = dict(c.fallback_params)
-    for k in _LEGACY_FALLBACK_PARAMS.get(c.fallback, ()):
-        if k not in params and k in c.extra:
-            params[k] = c.extra[k]
+    params = _fallback_params(c)
     # Every registered fallback's parameters, empty where they do not apply: one column set in every CSV.
-    rec.update({f"fallback_{k}": params.get(k) for k in _fallback_param_names()})
-    rec.update({f"fallback_{k}": v for k, v in sorted(params.items()) if k not in _fallback_param_names()})
+    names = fallback_param_names()
+    rec.update({f"fallback_{k}": params.get(k) for k in names})
+    rec.update({f"fallback_{k}": v for k, v in sorted(params.items()) if k not in names})
     return rec
 
 
-@functools.lru_cache(maxsize=1)
-def _fallback_param_names() -> tuple[str, ...]:
-    """Return the parameter names of every registered fallback, in registry order."""
-    from ..filter.registry import fallback as entry
-
-    names: dict[str, None] = {}
-    for f in FALLBACKS:
-        names.update(dict.fromkeys(k for k in entry(f).make().params() if k != "name"))
-    return tuple(names)
+def _fallback_params(c: ArmConfig) -> dict:
+    # The parameters the arm stored (older arms kept some in extra), as its fallback's declaration reads them.
+    e = FALLBACKS.get(c.fallback)
+    return e.stored(c.fallback_params, c.extra) if e else dict(c.fallback_params)
 
 
 def _rates_record(a: ArmData, allowance_m: float) -> dict:
@@ -162,19 +150,15 @@ def _margin_cell(a: ArmData) -> str:
     return mm(a.config.margin_m) + ("*" if a.refined else "")
 
 
-def _fb(c: ArmConfig, key: str, default=None):
-    # Fallback parameters; arms stored before they were resolved kept some in extra.
-    return c.fallback_params.get(key, c.extra.get(key, default))
+def fallback_label(c: ArmConfig, headline: bool = False) -> str:
+    """Return the fallback's display label with every parameter that differs from its declared default.
 
-
-def fallback_label(c: ArmConfig) -> str:
-    """Return the fallback's display label with any non-default parameter."""
-    text = label(c.fallback) if c.fallback else "--"
-    if _fb(c, "to_boundary"):
-        text += " (to boundary)"
-    if c.fallback == "barrier_projection" and _fb(c, "alpha", 0.5) != 0.5:
-        text += f" (alpha {_fb(c, 'alpha'):g})"
-    return text
+    ``headline``: also the parameters declared ``headline`` (barrier projection's alpha), as the fallback table shows.
+    """
+    if not c.fallback:
+        return "--"
+    e = FALLBACKS.get(c.fallback)
+    return e.label_for(_fallback_params(c), headline) if e else label(c.fallback)
 
 
 def filter_label(a: ArmData) -> str:
@@ -349,9 +333,7 @@ def fallback_tables(arms: list[ArmData], allowance_m: float) -> list[TableData]:
                 k = a.interventions()
                 nd = a.no_direction_steps / k if a.config.fallback == "barrier_projection" and k else None
                 held = a.held_steps / k if k else None
-                fb_text = fallback_label(a.config)
-                if a.config.fallback == "barrier_projection" and "alpha" not in fb_text:
-                    fb_text += f" (alpha {_fb(a.config, 'alpha', 0.5):g})"
+                fb_text = fallback_label(a.config, headline=True)
                 vals.append({"arm_id": a.id, "predicate": p, "fallback": a.config.fallback, "success": a.success_rate(),
                              "hazard": a.hazard_rate(allowance_m), "intervention": a.intervention_rate(), "no_direction": nd,
                              "held": held, "interventions": k,
