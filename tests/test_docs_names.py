@@ -17,18 +17,21 @@ def _row(text: str, first_cell: str) -> str:
     return next(line for line in text.splitlines() if line.startswith(f"| {first_cell} |"))
 
 
-def test_schema_lists_every_predicate_and_fallback():
+def test_schema_names_only_registered_predicates_and_fallbacks():
+    # The docs give examples and point at the registry (`--help` lists every name); a name they give must be a real one,
+    # and a new kind needs no docs edit.
     schema = (DOCS / "schema.md").read_text()
-    assert _backticked(_row(schema, "predicate")) == set(registry.PREDICATES) | {"none"}
-    assert _backticked(_row(schema, "fallback")) == set(registry.FALLBACKS)
+    assert _backticked(_row(schema, "predicate")) <= set(registry.PREDICATES) | {"none"}
+    assert _backticked(_row(schema, "fallback")) <= set(registry.FALLBACKS)
     occ = [line for line in schema.splitlines() if line.startswith("| predicate |")][1]
-    assert _backticked(occ) == set(registry.occupancy_predicates())
+    assert _backticked(occ) <= set(registry.occupancy_predicates())
 
 
-def test_filter_doc_has_a_row_per_predicate_class():
-    text = (DOCS / "filter.md").read_text()
-    for e in registry.PREDICATES.values():
-        assert f"`{e.cls.__name__}(" in text, e.cls.__name__
+def test_filter_doc_names_only_registered_predicate_classes():
+    import twoterm_cli.filter as core
+
+    named = set(re.findall(r"`([A-Z][A-Za-z]+)\(", (DOCS / "filter.md").read_text()))
+    assert named and all(hasattr(core, n) for n in named), sorted(n for n in named if not hasattr(core, n))
 
 
 def test_workcell_doc_names_every_payload():

@@ -89,7 +89,9 @@ def test_other_commands_end_to_end(tmp_path, short_workcell, command, args, titl
     assert c.execute("SELECT COUNT(*) FROM episodes WHERE status = 'ok'").fetchone()[0] == 2 * narms
     if command == "occupancy":
         rows = c.execute("SELECT predicate, margin_m, COUNT(*) FROM predicate_activations GROUP BY predicate, margin_m").fetchall()
-        assert len(rows) == 5 * 2 and all(n == 2 for *_, n in rows)
+        from twoterm_cli.filter.registry import occupancy_predicates
+
+        assert len(rows) == len(occupancy_predicates()) * 2 and all(n == 2 for *_, n in rows)
     if command == "noise":
         kinds = sorted(r[0] for r in c.execute("SELECT noise_kind FROM arms"))
         assert kinds == ["none", "none", "payload", "terminal"]

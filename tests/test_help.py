@@ -89,9 +89,9 @@ def test_stored_names_are_accepted_and_inapplicable_options_refused(tmp_path):
         assert frontier(s, name, [0.02]).arms[1].predicate == registry.predicate(name).name
     plan = fallback(s, "conjunctive", 0.02, ["barrier_projection", "sampled_search", "search", "barrier", "hold"])
     assert {a.fallback for a in plan.arms if a.fallback} == {"barrier_projection", "sampled_search", "hold"}
-    with pytest.raises(Exception, match="--alpha and --barrier-iterations apply to barrier_projection"):
+    with pytest.raises(Exception, match="--alpha applies to barrier_projection, which the fallbacks run .hold. do not include"):
         fallback(s, "conjunctive", 0.02, ["hold"], alpha=0.9)
-    with pytest.raises(Exception, match="--search-to-boundary applies to sampled_search"):
+    with pytest.raises(Exception, match="--search-to-boundary applies to sampled_search, which the fallbacks run"):
         fallback(s, "conjunctive", 0.02, ["retreat"], search_to_boundary=True)
     assert "conjunctive endpoint" in frontier(s, "composite", [0.02]).notes[0]
     assert frontier(s, "composite", [0.02], [0.005]).notes == ()

@@ -5,9 +5,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from twoterm_cli.filter import (
-    BarrierProjection, Composite, Conjunctive, Retreat, RuntimeFilter, SampledSearch, TwoSite, hold,
-)
+from twoterm_cli.filter import BarrierProjection, Composite, Conjunctive, RuntimeFilter, SampledSearch, TwoSite
+from twoterm_cli.filter.registry import FALLBACKS
 
 from conftest import pair_world
 
@@ -52,7 +51,8 @@ _dir = st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1))
 
 @settings(max_examples=120, deadline=None)
 @given(p=_state, u=_dir, rot=st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)),
-       fb=st.sampled_from([hold(), Retreat(), SampledSearch(), SampledSearch(True), BarrierProjection(0.5), BarrierProjection(0.9)]),
+       # Every registered fallback at its defaults (a new one cannot skip this property), and variants.
+       fb=st.sampled_from([e.make() for e in FALLBACKS.values()] + [SampledSearch(True), BarrierProjection(0.9)]),
        pred=st.sampled_from([Conjunctive(0.02), TwoSite(0.01), Composite(0.02, 0.005)]))
 def test_a_fallback_that_moves_executes_an_admissible_translation(p, u, rot, fb, pred):
     world = pair_world(p)
@@ -68,4 +68,4 @@ def test_a_fallback_that_moves_executes_an_admissible_translation(p, u, rot, fb,
         assert executed_slack > 0, (fb, dec)
     assert dec.record.slack_after == executed_slack or np.allclose(out[:3], 0.0)
     if dec.record.no_direction:
-        assert dec.record.held and fb.name == "barrier_projection"
+        assert dec.record.held

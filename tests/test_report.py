@@ -178,9 +178,11 @@ def test_figure_series_coordinates_and_labels(synthetic_db):
 
 def test_styles_are_stable_and_cover_the_registry():
     from twoterm_cli.filter.registry import FALLBACKS, PREDICATES
-    from twoterm_cli.report.styles import FALLBACK_STYLES, PREDICATE_STYLES, UNFILTERED, fallback_style
+    from twoterm_cli.report.styles import PREDICATE_STYLES, UNFILTERED, Style, fallback_style
 
-    assert set(PREDICATES) <= set(PREDICATE_STYLES) and set(FALLBACKS) <= set(FALLBACK_STYLES)
+    # Every registered kind has a style: its own, or the default grey the docstring promises (a new kind needs no entry).
+    assert all(isinstance(predicate_style(p), Style) and predicate_style(p) != UNFILTERED for p in PREDICATES)
+    assert all(isinstance(fallback_style(f), Style) and fallback_style(f) != UNFILTERED for f in FALLBACKS)
     assert len({(s.color, s.marker) for s in PREDICATE_STYLES.values()}) == len(PREDICATE_STYLES)
     assert predicate_style("none") == UNFILTERED == fallback_style(None) and UNFILTERED.marker == "*"
     assert predicate_style("unregistered_kind") == predicate_style("unregistered_kind")  # same grey each time

@@ -2,15 +2,17 @@
 
 Pure numpy; imports no simulator. The world is reached only through the
 geometry-query protocol in :mod:`twoterm_cli.filter.geometry`.
+
+Every registered predicate and fallback class is exported under its class
+name from the registry (so a new kind is importable from here without an
+edit to this file).
 """
 
+from . import registry as _registry
 from .boxes import Box, BoxWorld, box_distance
 from .fallbacks import (
-    BarrierProjection,
+    FallbackBase,
     FallbackRecord,
-    Hold,
-    Retreat,
-    SampledSearch,
     barrier_projection,
     escape_direction,
     hold,
@@ -19,22 +21,15 @@ from .fallbacks import (
 )
 from .forecast import displacements
 from .geometry import CONTACT, TERMINALS, Geometry
-from .predicates import (
-    Composite,
-    Conjunctive,
-    ContactMonitor,
-    GapBox,
-    MidpointKeepOut,
-    Predicate,
-    SingleTerminal,
-    TwoSite,
-)
+from .params import Declared, Param, param
+from .predicates import Predicate
 from .runtime import Decision, RuntimeFilter
 
+_KINDS = {e.cls.__name__: e.cls for e in [*_registry.PREDICATES.values(), *_registry.FALLBACKS.values()]}
+globals().update(_KINDS)
+
 __all__ = [
-    "BarrierProjection", "Box", "BoxWorld", "Composite", "Conjunctive", "ContactMonitor",
-    "Decision", "FallbackRecord", "GapBox", "Geometry", "Hold", "MidpointKeepOut", "Predicate",
-    "CONTACT", "TERMINALS", "Retreat", "RuntimeFilter", "SampledSearch", "SingleTerminal", "TwoSite",
-    "barrier_projection", "box_distance", "displacements", "escape_direction", "hold",
-    "retreat", "sampled_search",
+    "Box", "BoxWorld", "CONTACT", "Decision", "Declared", "FallbackBase", "FallbackRecord", "Geometry", "Param",
+    "Predicate", "RuntimeFilter", "TERMINALS", "barrier_projection", "box_distance", "displacements",
+    "escape_direction", "hold", "param", "retreat", "sampled_search", *sorted(_KINDS),
 ]
