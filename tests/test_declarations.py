@@ -171,3 +171,39 @@ def test_help_lists_the_declared_parameters_and_keeps_the_older_options():
         assert p in out, p
     for cmd in ("frontier", "noise"):
         assert "--fallback-param" in CliRunner().invoke(app, [cmd, "--help"], terminal_width=200).output
+
+
+def _study(extra: str, kind: str = "fallback") -> str:
+    head = {"fallback": 'fallbacks = ["barrier", "search"]\nmargin_mm = 20',
+            "frontier": "margins_mm = [20]", "noise": "margin_mm = 10\nterminal_sigma_mm = [10]"}[kind]
+    return f'[[experiment]]\nname = "x"\nkind = "{kind}"\nworkcells = ["frontier_bench"]\npredicate = "conjunctive"\n{head}\n{extra}\n'
+
+
+def test_study_files_set_declared_parameters_by_their_keys_and_aliases():
+    import tomllib
+
+    from twoterm_cli.experiments.study import ProtocolError, parse_protocol, plan_study
+
+    s = Settings(workcells=("frontier_bench",), episodes=1, workers=1)
+
+    def hashes(text):
+        plan = plan_study(parse_protocol(tomllib.loads(text), "t.toml"), s)
+        return sorted(a.config_hash for a in plan.arms)
+
+    lib = sorted(a.config_hash for a in fallback(s, "conjunctive", 0.02, ["barrier", "search"], alpha=0.9,
+                                                 barrier_iterations=2, search_to_boundary=True).arms)
+    assert hashes(_study("alpha = 0.9\nbarrier_iterations = 2\nsearch_to_boundary = true")) == lib
+    assert hashes(_study("fallback_params = { alpha = 0.9, barrier = { iterations = 2 }, to_boundary = true }")) == lib
+    # frontier and noise take them too.
+    f = plan_study(parse_protocol(tomllib.loads(_study('fallback = "retreat"\nfallback_params = { min_speed = 0.4 }', "frontier")), "t"), s)
+    assert {a.fallback_params["min_speed"] for a in f.arms if a.filtered} == {0.4}
+    for extra, needle in [
+        ("fallback_params = { alpha = 1.5 }", "experiment 'x' (fallback): fallback_params.alpha: alpha must be a number in (0, 1], got 1.5"),
+        ('alpha = "0.3"', "experiment 'x' (fallback): alpha: alpha must be a number in (0, 1], got '0.3'"),
+        ("fallback_params = { speed = 1 }", "fallback_params.speed: no fallback has a parameter 'speed'"),
+        ("fallback_params = { min_speed = 0.4 }", "fallback_params.min_speed applies to retreat, which the fallbacks run"),
+        ("fallback_params = 3", "experiment[0] (x).fallback_params: invalid value 3"),
+    ]:
+        with pytest.raises(ProtocolError) as exc:
+            plan_study(parse_protocol(tomllib.loads(_study(extra)), "t.toml"), s)
+        assert needle in str(exc.value) and "\n" not in str(exc.value), str(exc.value)
