@@ -306,3 +306,48 @@ def test_filters_with_one_forecast_share_it_and_get_their_own_slack():
         got = [float(o.slacks_of(values)[0]) for o in oracles]
         assert got == [f.slack(a, world) for f in filters]
         assert len(set(got)) > 1  # the margins differ, so do the slacks
+
+
+def test_slow_down_keeps_the_direction_and_takes_the_first_admissible_speed(rng):
+    from twoterm_cli.filter import SlowDown
+
+    fb = SlowDown(factor=0.5)
+    for predicate in PREDICATES:
+        for world, u, o, s in _rejected_cases(rng, predicate, 200):
+            out, rec = fb(u, o, s)
+            np.testing.assert_array_equal(out[3:], u[3:])
+            tries = o(0.5 ** np.arange(1, 5)[:, None] * u[None, :3])
+            ok = np.flatnonzero(tries > 0)
+            if ok.size:
+                # The executed translation is u slowed down, the fastest admissible of the four tries.
+                np.testing.assert_allclose(out[:3], 0.5 ** (ok[0] + 1) * u[:3])
+                assert not rec.held and rec.slack_after == tries[ok[0]] > 0
+            else:
+                np.testing.assert_array_equal(out[:3], 0.0)
+                assert rec.held and rec.candidates == 5
+
+
+def test_slow_down_factor_is_declared_and_reaches_cli_study_and_labels(tmp_path):
+    import tomllib
+
+    from typer.testing import CliRunner
+
+    from twoterm_cli.cli import app
+    from twoterm_cli.experiments import Settings, fallback
+    from twoterm_cli.experiments.study import ProtocolError, parse_protocol, plan_study
+    from twoterm_cli.filter import SlowDown, registry
+
+    with pytest.raises(ValueError, match=r"factor must be a number in \(0, 1\), got 1.0"):
+        SlowDown(factor=1.0)
+    s = Settings(workcells=("frontier_bench",), episodes=1, workers=1)
+    arm = fallback(s, "conjunctive", 0.02, ["slow"], None, {"factor": 0.25}).arms[1]
+    assert arm.fallback == "slow_down" and arm.fallback_params == {"factor": 0.25}
+    assert registry.fallback("slow_down").label_for(arm.fallback_params) == "slow down (factor 0.25)"
+    text = ('[[experiment]]\nname = "x"\nkind = "fallback"\nworkcells = ["frontier_bench"]\npredicate = "conjunctive"\n'
+            'margin_mm = 20\nfallbacks = ["slow_down"]\nfallback_params = { factor = 0.25 }\n')
+    study = plan_study(parse_protocol(tomllib.loads(text), "t.toml"), s)
+    assert [a.config_hash for a in study.arms] == [a.config_hash for a in fallback(s, "conjunctive", 0.02, ["slow"], None, {"factor": 0.25}).arms]
+    with pytest.raises(ProtocolError, match="fallback_params.factor: factor must be a number in"):
+        plan_study(parse_protocol(tomllib.loads(text.replace("0.25", "2")), "t.toml"), s)
+    r = CliRunner().invoke(app, ["fallback", "--fallbacks", "slow", "--fallback-param", "factor=0", "-n", "1", "--db", str(tmp_path / "x.db")])
+    assert r.exit_code == 2 and "--fallback-param factor: factor must be a number in (0, 1), got '0'" in r.output

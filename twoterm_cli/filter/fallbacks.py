@@ -312,6 +312,34 @@ class SampledSearch(FallbackBase):
         return _hold(self.name, action, oracle, slack_u, len(cands))
 
 
+@register_fallback("slow down", aliases=("slow",), help="the command scaled down by factor, then factor squared, ...")
+@dataclass(frozen=True)
+class SlowDown(FallbackBase):
+    """Execute the command slowed down: the first admissible of ``factor**k * u`` for k = 1..4.
+
+    The direction is the policy's own; only the speed drops, by ``factor``
+    per try (one batched query of the four candidates). Holds if none is
+    admissible. A gentler correction than hold for a policy that approaches
+    a terminal too fast, blind to a constraint that any speed along u violates.
+    """
+
+    factor: float = param(0.5, low=0.0, high=1.0, low_open=True, high_open=True,
+                          help="the speed kept at each try, a share of the command's")
+    name: ClassVar[str] = "slow_down"
+    _TRIES: ClassVar[int] = 4
+
+    def __call__(self, action: np.ndarray, oracle: Oracle, slack_u: float) -> tuple[np.ndarray, FallbackRecord]:
+        u = action[:3]
+        cands = oracle.clip(self.factor ** np.arange(1, self._TRIES + 1)[:, None] * u[None, :])
+        s = oracle(cands)
+        ok = np.flatnonzero(s > 0.0)
+        if ok.size:
+            i = int(ok[0])
+            rec = FallbackRecord(self.name, slack_u, float(s[i]), held=False, candidates=len(cands))
+            return _with_translation(action, cands[i]), rec
+        return _hold(self.name, action, oracle, slack_u, len(cands))
+
+
 Fallback = Callable[[np.ndarray, Oracle, float], tuple[np.ndarray, FallbackRecord]]
 
 
