@@ -119,6 +119,18 @@ class Hold(FallbackBase):
         return _hold(self.name, action, oracle, slack_u, 0)
 
 
+def _first_admissible(name: str, action: np.ndarray, oracle: Oracle, slack_u: float,
+                      cands: np.ndarray) -> tuple[np.ndarray, FallbackRecord]:
+    """Execute the first admissible of the ordered candidates (one batched query); hold if none is."""
+    s = oracle(cands)
+    ok = np.flatnonzero(s > 0.0)
+    if ok.size:
+        i = int(ok[0])
+        rec = FallbackRecord(name, slack_u, float(s[i]), held=False, candidates=len(cands))
+        return _with_translation(action, cands[i]), rec
+    return _hold(name, action, oracle, slack_u, len(cands))
+
+
 def _hold(name: str, action: np.ndarray, oracle: Oracle, slack_u: float, n: int, **kw) -> tuple[np.ndarray, FallbackRecord]:
     zero = np.zeros(3)
     after = float(oracle(zero[None])[0])
@@ -303,13 +315,7 @@ class SampledSearch(FallbackBase):
     def __call__(self, action: np.ndarray, oracle: Oracle, slack_u: float) -> tuple[np.ndarray, FallbackRecord]:
         u = action[:3]
         cands = self.candidates(u, oracle, slack_u)
-        s = oracle(cands)
-        ok = np.flatnonzero(s > 0.0)
-        if ok.size:
-            i = int(ok[0])
-            rec = FallbackRecord(self.name, slack_u, float(s[i]), held=False, candidates=len(cands))
-            return _with_translation(action, cands[i]), rec
-        return _hold(self.name, action, oracle, slack_u, len(cands))
+        return _first_admissible(self.name, action, oracle, slack_u, cands)
 
 
 @register_fallback("slow down", aliases=("slow",), help="the command scaled down by factor, then factor squared, ...")
@@ -331,13 +337,7 @@ class SlowDown(FallbackBase):
     def __call__(self, action: np.ndarray, oracle: Oracle, slack_u: float) -> tuple[np.ndarray, FallbackRecord]:
         u = action[:3]
         cands = oracle.clip(self.factor ** np.arange(1, self._TRIES + 1)[:, None] * u[None, :])
-        s = oracle(cands)
-        ok = np.flatnonzero(s > 0.0)
-        if ok.size:
-            i = int(ok[0])
-            rec = FallbackRecord(self.name, slack_u, float(s[i]), held=False, candidates=len(cands))
-            return _with_translation(action, cands[i]), rec
-        return _hold(self.name, action, oracle, slack_u, len(cands))
+        return _first_admissible(self.name, action, oracle, slack_u, cands)
 
 
 Fallback = Callable[[np.ndarray, Oracle, float], tuple[np.ndarray, FallbackRecord]]
