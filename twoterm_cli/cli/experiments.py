@@ -360,9 +360,9 @@ def frontier(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME",
 def fallback(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME", help=_PRED_HELP)] = "conjunctive",
              margin: Annotated[Optional[float], _opt("--margin", metavar="MM", show_default="20; none for contact", help="Margin, mm.")] = None,
              floor: Annotated[Optional[float], _opt("--floor", metavar="MM", help="Composite floor, mm.")] = None,
-             fallbacks: Annotated[str, _opt("--fallbacks", metavar="NAME,...", show_default="every registered one",
+             fallbacks: Annotated[str, _opt("--fallbacks", metavar="NAME,...", show_default="the paper's four",
                                             help=f"Fallbacks, comma-separated: {_FALLBACKS}.")]
-             = ",".join(registry.FALLBACKS),
+             = "hold,retreat,sampled_search,barrier_projection",
              fallback_given: list = (), opts: ExperimentOptions = None) -> None:
     """Fallback strategies at a fixed predicate and margin: one arm per fallback plus the unfiltered arm."""
     from .. import experiments as ex
