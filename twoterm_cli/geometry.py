@@ -114,8 +114,10 @@ class MujocoGeometry:
 
     ``terminals`` (M, 2) are geom ids; ``regions`` maps each region kind to
     its (M,) geom ids, one per module, as the builders declare them;
-    ``point_radius`` maps a kind whose geoms are small spheres standing for
-    points to that radius, which is added back to every distance to them;
+    ``point_radius`` maps a kind whose geoms are thicker than its region (a
+    point drawn as a small sphere) to that extra radius, a number or one per
+    module (``builders.region_references`` derives it from the region
+    declarations), which is added back to every distance to them;
     ``obstacles`` are the geoms whose touch counts as contact (everything but
     the gripper and the payload itself). Signed distances, metres; a deep
     overlap can read 0.0 instead of a negative depth, so callers treat

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .geometry import CONTACT, TERMINALS
+from .regions import REGION_KINDS, box_sdf, module_frame
 
 
 @dataclass(frozen=True)
@@ -36,32 +37,7 @@ def box_distance(centers: np.ndarray, half: np.ndarray, other_center: np.ndarray
     Positive: Euclidean gap. Negative: penetration depth along the axis of
     least overlap. Zero half-extents make the other box a point.
     """
-    gap = np.abs(centers - other_center) - (half + other_half)
-    outside = np.linalg.norm(np.maximum(gap, 0.0), axis=1)
-    inside = gap.max(axis=1)
-    return np.where(inside > 0.0, outside, inside)
-
-
-def midpoint_region(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Return the point midway between two terminal boxes' centres, as a zero-size box."""
-    return 0.5 * (a[0] + b[0]), np.zeros(3)
-
-
-def gap_region(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Return the box between two terminal boxes' facing surfaces along their dominant axis, as wide as the wider one."""
-    axis = int(np.argmax(np.abs(b[0] - a[0])))
-    lo_box, hi_box = (a, b) if a[0][axis] < b[0][axis] else (b, a)
-    inner_lo = lo_box[0][axis] + lo_box[1][axis]
-    inner_hi = hi_box[0][axis] - hi_box[1][axis]
-    center = 0.5 * (a[0] + b[0])
-    half = np.maximum(a[1], b[1]).copy()
-    center[axis] = 0.5 * (inner_lo + inner_hi)
-    half[axis] = max(0.0, 0.5 * (inner_hi - inner_lo))
-    return center, half
-
-
-#: Region kinds, analytically: each maps a module's two terminal boxes to the region's box.
-REGIONS = {"midpoints": midpoint_region, "gaps": gap_region}
+    return box_sdf(centers - other_center, half + other_half)
 
 
 @dataclass
@@ -69,8 +45,9 @@ class BoxWorld:
     """A payload box, battery modules as pairs of terminal boxes, and other obstacles.
 
     ``modules[m]`` is module m's two terminals. Each region kind of
-    :data:`REGIONS` is a box derived from a module's terminals (the midpoint
-    is a point, the gap the box between the pair's facing surfaces). Contact
+    :data:`~.regions.REGION_KINDS` is the kind's shape of the module's
+    terminals, placed in the world from the module's frame (the midpoint is
+    a point, the gap the box between the pair's facing surfaces). Contact
     is a clearance <= 0 to any terminal or obstacle.
     """
 
@@ -86,7 +63,9 @@ class BoxWorld:
         self._terms = [
             [(np.asarray(t.center, float), np.asarray(t.half, float)) for t in pair] for pair in self.modules
         ]
-        self._regions = {kind: [fn(a, b) for a, b in self._terms] for kind, fn in REGIONS.items()}
+        frames = [module_frame(a, b) for a, b in self._terms]
+        self._regions = {name: [kind.shape(pair).moved(origin, rot) for origin, rot, pair in frames]
+                         for name, kind in REGION_KINDS.items()}
         self._obst = [(np.asarray(o.center, float), np.asarray(o.half, float)) for o in self.obstacles]
 
     @property
@@ -116,4 +95,4 @@ class BoxWorld:
             return touching
         if query not in self._regions:
             raise ValueError(f"BoxWorld has no region {query!r}; it has {', '.join(sorted(self._regions))}")
-        return np.stack([box_distance(c, self._ph, rc, rh) for rc, rh in self._regions[query]], axis=1)
+        return np.stack([shape.distance_from_box(c, self._ph) for shape in self._regions[query]], axis=1)

@@ -15,9 +15,9 @@ One method, ``clearances(query, offsets)``, keyed by the query's name:
 - ``"contact"`` -> (K,) bool: whether the displaced payload touches any
   object other than the gripper holding it (the contact-monitor baseline).
 - any other name is a *region kind* -> (K, M): signed distance to that
-  module's region of this kind. Twoterm's builders declare ``"midpoints"``
+  module's region of this kind. :mod:`.regions` declares ``"midpoints"``
   (the point midway between a pair's terminals) and ``"gaps"`` (the box
-  spanning the gap between them); a new baseline adds its own kind.
+  spanning the gap between them); a new baseline adds its own kind there.
 
 Clearances are signed distances in metres; <= 0 means touching or
 penetrating. Providers may clamp large values at a query range; a clamped

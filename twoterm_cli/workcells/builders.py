@@ -3,24 +3,27 @@
 Names are a contract with the environment and the geometry provider:
 ``twoterm_module{m}`` (a fixed body), its geoms ``..._case``,
 ``..._busbar0`` / ``..._busbar1`` (opposite polarity), and one
-non-colliding geom per region kind in :data:`REGIONS` (``..._midpoint``, a
+non-colliding geom per region kind in :data:`~twoterm_cli.filter.regions.REGION_KINDS` (``..._midpoint``, a
 point-sized sphere; ``..._gap``, the box spanning the gap between the
 busbars' facing surfaces); ``twoterm_place`` marks the place target.
-A new region kind is one :class:`Region` entry with its geom builder; the
-environment, the MuJoCo provider and the bias wrapper handle every kind alike.
+A region kind is declared once, in :mod:`twoterm_cli.filter.regions`, as a
+shape in the module's frame; :func:`region_geom` writes any kind's geom, and
+the environment, the MuJoCo provider and the bias wrapper handle every kind alike.
 """
 
 from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
 from typing import Callable
 
+import numpy as np
+
+from ..filter.regions import REGION_KINDS, RegionKind, TerminalPair
 from .payloads import PAYLOAD_KINDS, welded_bar
 from .spec import ModuleSpec
 
-__all__ = ["REGIONS", "Region", "module_body", "payload_object", "place_marker", "welded_bar"]
+__all__ = ["module_body", "module_terminals", "region_geom", "region_references", "payload_object", "place_marker", "welded_bar"]
 
 
 def payload_object(kind: str, name: str = "payload"):
@@ -31,47 +34,44 @@ def payload_object(kind: str, name: str = "payload"):
     return k.build(name)
 
 
-#: Radius of the sphere that stands for a pair's midpoint (a point region).
-MIDPOINT_RADIUS_M = 0.0005
+def module_terminals(module: ModuleSpec) -> TerminalPair:
+    """Return the module's busbars as boxes in its body's frame (x along the terminal axis, z up from the bench)."""
+    along, across, tall = module.busbar_m
+    r = module.centre_offset_m
+    zc = module.height_m - tall + tall / 2  # the busbars' centre height: on the case, which fills up to their base
+    half = (along / 2, across / 2, tall / 2)
+    return TerminalPair(np.array([(-r, 0.0, zc), (r, 0.0, zc)]), np.array([half, half]))
 
 
-@dataclass(frozen=True)
-class Region:
-    """A region kind the geometric baselines measure to: one non-colliding geom per module.
+def region_geom(kind: RegionKind, index: int, module: ModuleSpec) -> ET.Element:
+    """Return the non-colliding geom of region ``kind`` for module ``index``, in the module body's frame."""
+    g = kind.shape(module_terminals(module)).mujoco()
+    return _geom(kind.geom_name(index), g.type, g.size, g.pos, kind.rgba, collide=False, fromto=g.fromto)
 
-    ``build(name, module, zc)`` returns the geom in the module body's frame
-    (x along the terminal axis, ``zc`` the busbars' centre height);
-    ``point_radius`` is set when the geom is a small sphere standing for a point.
+
+def region_references(name2id: Callable[[str], int], modules) -> tuple[dict[str, list[int]], dict[str, np.ndarray]]:
+    """Return every region kind's geom ids (one per module) and the radius to add back to its distances.
+
+    The second mapping holds, per kind whose geoms are thicker than the
+    region (a point drawn as a small sphere), the (M,) radius the MuJoCo
+    provider adds to each distance; other kinds are absent.
     """
-
-    suffix: str
-    build: Callable[[str, ModuleSpec, float], ET.Element]
-    point_radius: float = 0.0
-
-    def geom_name(self, index: int) -> str:
-        return f"twoterm_module{index}_{self.suffix}"
-
-
-def _midpoint_geom(name: str, module: ModuleSpec, zc: float) -> ET.Element:
-    return _geom(name, "sphere", (MIDPOINT_RADIUS_M,), (0, 0, zc), (0, 1, 0, 0), collide=False)
+    ids = {name: [name2id(kind.geom_name(i)) for i in range(len(modules))] for name, kind in REGION_KINDS.items()}
+    added = {}
+    for name, kind in REGION_KINDS.items():
+        r = np.array([kind.shape(module_terminals(m)).mujoco().added_radius for m in modules], dtype=float)
+        if r.any():
+            added[name] = r
+    return ids, added
 
 
-def _gap_geom(name: str, module: ModuleSpec, zc: float) -> ET.Element:
-    _, across, tall = module.busbar_m
-    return _geom(name, "box", (module.half_separation_m, across / 2, tall / 2), (0, 0, zc),
-                 (1, 1, 0, 0), collide=False)
-
-
-#: Region kinds (the names predicates query by) and how each is built.
-REGIONS: dict[str, Region] = {
-    "midpoints": Region("midpoint", _midpoint_geom, point_radius=MIDPOINT_RADIUS_M),
-    "gaps": Region("gap", _gap_geom),
-}
-
-
-def _geom(name: str, kind: str, size, pos, rgba, collide: bool = True) -> ET.Element:
-    attrs = {"name": name, "type": kind, "size": " ".join(f"{s:.6f}" for s in size),
-             "pos": " ".join(f"{p:.6f}" for p in pos), "rgba": " ".join(str(c) for c in rgba)}
+def _geom(name: str, kind: str, size, pos, rgba, collide: bool = True, fromto=None) -> ET.Element:
+    attrs = {"name": name, "type": kind, "size": " ".join(f"{s:.6f}" for s in size)}
+    if pos is not None:
+        attrs["pos"] = " ".join(f"{p:.6f}" for p in pos)
+    if fromto is not None:  # a capsule between two points: MuJoCo orients it along them
+        attrs["fromto"] = " ".join(f"{p:.6f}" for p in fromto)
+    attrs["rgba"] = " ".join(str(c) for c in rgba)
     if not collide:
         attrs.update({"contype": "0", "conaffinity": "0", "group": "5", "mass": "0"})
     return ET.Element("geom", attrs)
@@ -99,16 +99,14 @@ def module_body(index: int, module: ModuleSpec, bench_top: tuple[float, float, f
         "pos": f"{bx + cx:.6f} {by + cy:.6f} {bz:.6f}",
         "quat": f"{math.cos(yaw / 2):.8f} 0 0 {math.sin(yaw / 2):.8f}",
     })
-    along, across, tall = module.busbar_m
-    r = module.centre_offset_m
-    case_h = module.height_m - tall
+    case_h = module.height_m - module.busbar_m[2]
     case_half = case_half_extents(module)
     body.append(_geom(f"twoterm_module{index}_case", "box", case_half, (0, 0, case_h / 2), (0.2, 0.25, 0.3, 1)))
-    zc = case_h + tall / 2
-    for j, (x, rgba) in enumerate(((-r, (0.8, 0.1, 0.1, 1)), (r, (0.1, 0.1, 0.1, 1)))):
-        body.append(_geom(f"twoterm_module{index}_busbar{j}", "box", (along / 2, across / 2, tall / 2), (x, 0, zc), rgba))
-    for region in REGIONS.values():
-        body.append(region.build(region.geom_name(index), module, zc))
+    pair = module_terminals(module)
+    for j, rgba in enumerate(((0.8, 0.1, 0.1, 1), (0.1, 0.1, 0.1, 1))):
+        body.append(_geom(f"twoterm_module{index}_busbar{j}", "box", pair.halves[j], pair.centers[j], rgba))
+    for kind in REGION_KINDS.values():
+        body.append(region_geom(kind, index, module))
     return body
 
 

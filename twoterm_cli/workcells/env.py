@@ -17,7 +17,6 @@ import numpy as np
 
 from ..errors import SimulationFailure
 from ..geometry import MujocoGeometry
-from .builders import REGIONS
 from .payloads import half_extent_range
 from .spec import WorkcellSpec
 
@@ -93,8 +92,7 @@ class Workcell:
         self.t = 0
         m, d = self.sim.model._model, self.sim.data._data
         self._geometry = MujocoGeometry(m, d, self.env.payload_geoms, self.env.terminal_geoms, self.env.region_geoms,
-                                        self.env.obstacle_geoms,
-                                        point_radius={k: r.point_radius for k, r in REGIONS.items() if r.point_radius})
+                                        self.env.obstacle_geoms, point_radius=self.env.region_added_m)
         return self.observation()
 
     def step(self, action: np.ndarray) -> Observation:

@@ -164,7 +164,7 @@ class LiberoModulesMixin:
         super()._setup_references()
         if self.facts is None:
             return
-        from .builders import REGIONS
+        from .builders import region_references
 
         m = self.sim.model
         # The scene facts read the init states by the BDDL's object order; the compiled model must agree.
@@ -181,7 +181,7 @@ class LiberoModulesMixin:
         self.module_bodies = [m.body_name2id(f"twoterm_module{i}") for i in range(n)]
         g = m.geom_name2id
         self.terminal_geoms = [[g(f"twoterm_module{i}_busbar{j}") for j in (0, 1)] for i in range(n)]
-        self.region_geoms = {kind: [g(r.geom_name(i)) for i in range(n)] for kind, r in REGIONS.items()}
+        self.region_geoms, self.region_added_m = region_references(g, self.twoterm_modules)
         # Contact means touching a module (as in the home-built workcells); LIBERO's other objects are the task's.
         bodies = set(self.module_bodies)
         self.obstacle_geoms = [i for i in range(m.ngeom)

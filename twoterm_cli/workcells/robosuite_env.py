@@ -16,7 +16,7 @@ import warnings
 import numpy as np
 
 from ..control import CONTROL_FREQ
-from .builders import REGIONS, module_body, payload_object, place_marker, welded_bar
+from .builders import module_body, payload_object, place_marker, region_references, welded_bar
 from .payloads import PAYLOAD_KINDS, box_points, ring_points
 from .spec import WorkcellSpec
 
@@ -115,7 +115,7 @@ class BatteryWorkcellEnv(ManipulationEnv):
         self.module_bodies = [m.body_name2id(f"twoterm_module{i}") for i in range(len(self.spec.modules))]
         g = lambda n: m.geom_name2id(n)  # noqa: E731
         self.terminal_geoms = [[g(f"twoterm_module{i}_busbar{j}") for j in (0, 1)] for i in range(len(self.spec.modules))]
-        self.region_geoms = {kind: [g(r.geom_name(i)) for i in range(len(self.spec.modules))] for kind, r in REGIONS.items()}
+        self.region_geoms, self.region_added_m = region_references(g, self.spec.modules)
         # Contact means touching another object: the modules' cases and busbars.
         # The bench the payload rests on, the robot and the payload itself do not count.
         module_bodies = set(self.module_bodies)
