@@ -115,24 +115,3 @@ def test_independent_reference_implementation():
         assert Conjunctive(rho).slack(d) == pytest.approx(conj)
         assert TwoSite(phi).slack(d) == pytest.approx(floor)
         assert Composite(rho, phi).slack(d) == pytest.approx(min(conj, floor))
-
-
-def test_capsule_keep_out_measures_to_the_rod_joining_the_terminals():
-    from conftest import pair_world
-
-    from twoterm_cli.experiments import Settings, frontier
-    from twoterm_cli.filter import CapsuleKeepOut, registry
-
-    # Terminals at x = +-29 mm, half-extents (4, 10, 5) mm: the rod joins their centres, 5 mm thick (the thinner half-extent).
-    world = pair_world((0.0, 0.0, 0.1))  # payload box bottom at z = 60 mm, right above the rod
-    d = world.clearances("capsules", np.zeros((1, 3)))
-    assert d.shape == (1, 1) and d[0, 0] == pytest.approx(0.060 - 0.005)
-    # Beside a terminal's outer end the rod's end cap is nearest: 100 mm from the payload's face to x = 29 mm, less 5 mm.
-    side = pair_world((0.149, 0.0, 0.0)).clearances("capsules", np.zeros((1, 3)))
-    assert side[0, 0] == pytest.approx(0.149 - 0.020 - 0.029 - 0.005)
-    p = CapsuleKeepOut(0.05)
-    assert p.query == "capsules" and p.admits(d) and not CapsuleKeepOut(0.06).admits(d)
-    # From the command line's names to a planned arm, with the margin declared as the arm's.
-    assert registry.predicate("capsule").takes_margin and not registry.predicate("capsule").takes_floor
-    arm = frontier(Settings(workcells=("frontier_bench",), episodes=1, workers=1), "capsule", [0.02]).arms[1]
-    assert (arm.predicate, arm.margin_m) == ("capsule", 0.02)

@@ -192,13 +192,3 @@ class ContactMonitor(Predicate):
         if arr.ndim != 1 or arr.size == 0:
             raise ValueError(f"contact flags must be a non-empty 1-D array (H,), got shape {arr.shape}")
         return arr.astype(bool)
-
-
-@register_predicate("Capsule keep-out", aliases=("capsule",),
-                    help="keep-out around a capsule joining each pair's terminals (baseline)")
-@dataclass(frozen=True)
-class CapsuleKeepOut(_RegionKeepOut):
-    """Keep-out around the capsule joining each pair's terminal centres: h = min_k min_m r_m(k) - rho; values (H, M)."""
-
-    name: ClassVar[str] = "capsule"
-    query: ClassVar[str] = "capsules"

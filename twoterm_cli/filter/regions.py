@@ -248,10 +248,3 @@ def gap(pair: TerminalPair) -> Shape:
     center[0] = 0.5 * (lo + hi)
     half[0] = max(0.0, 0.5 * (hi - lo))
     return Shape.box(center, half)
-
-
-@register_region("capsules", "capsule", rgba=(0, 1, 1, 0))
-def capsule(pair: TerminalPair) -> Shape:
-    """The rod joining the two terminals' centres, as thick as the thinner terminal (its smaller half-extent across the axis)."""
-    radius = float(min(pair.halves[0, 1:].min(), pair.halves[1, 1:].min()))
-    return Shape.segment(pair.centers[0], pair.centers[1], radius)
