@@ -14,9 +14,9 @@ import time
 
 import numpy as np
 
-from twoterm_cli.executor import LocalExecutor, SeedTask, default_workers
-from twoterm_cli.experiments import Settings, reach
-from twoterm_cli.stats import wilson
+from twoterm_cli.running.executor import LocalExecutor, SeedTask, default_workers
+from twoterm_cli.running.experiments import Settings, reach
+from twoterm_cli.results.stats import wilson
 
 
 def main() -> None:

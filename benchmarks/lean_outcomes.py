@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from twoterm_cli.episodes import run_episode
+from twoterm_cli.rollout.episodes import run_episode
 from twoterm_cli.policies.registry import make_policy
 from twoterm_cli.workcells.env import Workcell
 from twoterm_cli.workcells.spec import load

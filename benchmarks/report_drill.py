@@ -19,8 +19,8 @@ import argparse
 import dataclasses
 import time
 
-from twoterm_cli.report import load_arms
-from twoterm_cli.report.drill import TRACE_CAP, EpisodeDrill, episode_drill
+from twoterm_cli.results.report import load_arms
+from twoterm_cli.results.report.drill import TRACE_CAP, EpisodeDrill, episode_drill
 from twoterm_cli.store import open_store
 
 

@@ -19,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from twoterm_cli.experiments import Settings, reach, run_plan
+from twoterm_cli.running.experiments import Settings, reach, run_plan
 from twoterm_cli.store import open_store
 
 

@@ -19,8 +19,8 @@ import time
 
 import numpy as np
 
-from twoterm_cli.executor import SeedTask, WorkerState
-from twoterm_cli.experiments import Settings, frontier
+from twoterm_cli.running.executor import SeedTask, WorkerState
+from twoterm_cli.running.experiments import Settings, frontier
 
 FIELDS = ("payload_pos", "true_clearance", "seen_clearance", "rejected", "slack", "contact", "cmd", "exec")
 

@@ -22,9 +22,9 @@ import time
 import numpy as np
 
 from twoterm_cli.arms import ArmConfig
-from twoterm_cli.episodes import episode_rng, run_episode
+from twoterm_cli.rollout.episodes import episode_rng, run_episode
 from twoterm_cli.policies.registry import make_policy
-from twoterm_cli.build import make_filter
+from twoterm_cli.running.build import make_filter
 from twoterm_cli.workcells.env import Workcell
 from twoterm_cli.workcells.lean import LeanStepper
 from twoterm_cli.workcells.spec import load

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import argparse
 
-from twoterm_cli.experiments import Settings, estimate, load_protocol, plan_study
+from twoterm_cli.running.experiments import Settings, estimate, load_protocol, plan_study
 
 
 def main() -> None:

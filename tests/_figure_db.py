@@ -1,7 +1,7 @@
 """A synthetic store shaped like the paper's frontier bench: crowded labels, coincident points, every fallback."""
 
 from twoterm_cli.arms import ArmConfig
-from twoterm_cli.report.layout import data_outside_axes, rates_outside, text_overlaps
+from twoterm_cli.results.report.layout import data_outside_axes, rates_outside, text_overlaps
 from twoterm_cli.store import open_store
 
 from _synthetic import synthetic_record
@@ -44,7 +44,7 @@ def figure_db(path, spec=FRONTIER, n=N):
 
 def checked_save(monkeypatch, seen):
     """Patch the report's save so that every figure it writes is checked first."""
-    from twoterm_cli.report import files
+    from twoterm_cli.results.report import files
 
     real = files.save
 

@@ -9,10 +9,10 @@ import pytest
 from scipy.stats import multinomial
 
 from twoterm_cli.arms import ArmConfig
-from twoterm_cli.report import load_arms
-from twoterm_cli.report.render import to_csv, to_markdown
-from twoterm_cli.report.tables import arms_table
-from twoterm_cli.stats import paired, paired_difference_interval
+from twoterm_cli.results.report import load_arms
+from twoterm_cli.results.report.render import to_csv, to_markdown
+from twoterm_cli.results.report.tables import arms_table
+from twoterm_cli.results.stats import paired, paired_difference_interval
 from twoterm_cli.store import open_store
 
 from _synthetic import synthetic_record
@@ -142,8 +142,8 @@ def fixed_db(tmp_path):
 
 
 def test_baselines_at_matched_hazard_pooled_over_fixed_benches(fixed_db):
-    from twoterm_cli.report.analyses import baselines_tables
-    from twoterm_cli.stats import mcnemar_exact
+    from twoterm_cli.results.report.analyses import baselines_tables
+    from twoterm_cli.results.stats import mcnemar_exact
 
     base, contact = baselines_tables(load_arms(fixed_db), 0.020)
     assert base.key == "baselines_fixed_scripted" and base.title.endswith("(n = 20)")
@@ -174,7 +174,7 @@ def test_baselines_at_matched_hazard_pooled_over_fixed_benches(fixed_db):
 
 
 def test_second_allowance_rescoring_and_the_report_has_every_analysis(frontier_db):
-    from twoterm_cli.report import build_report
+    from twoterm_cli.results.report import build_report
 
     tables = {t.key: t for t in build_report(load_arms(frontier_db), 0.020)}
     t50 = tables["rescored_50mm_frontier_bench_scripted"]
@@ -204,7 +204,7 @@ def sweep_db(tmp_path):
 
 
 def test_composite_sweep_runs_from_conjunctive_to_two_site(sweep_db):
-    from twoterm_cli.report.analyses import composite_sweep_tables
+    from twoterm_cli.results.report.analyses import composite_sweep_tables
 
     (t,) = composite_sweep_tables(load_arms(sweep_db), 0.020)
     assert [(v["floor_m"], v["endpoint"]) for v in t.values] == [(None, "conjunctive"), (0.005, None), (0.02, "two-site")]
@@ -216,8 +216,8 @@ def test_composite_sweep_runs_from_conjunctive_to_two_site(sweep_db):
 
 
 def test_predicate_against_predicate_at_fixed_margin_and_matched_hazard(sweep_db):
-    from twoterm_cli.report.analyses import predicate_tables
-    from twoterm_cli.stats import mcnemar_exact
+    from twoterm_cli.results.report.analyses import predicate_tables
+    from twoterm_cli.results.stats import mcnemar_exact
 
     (t,) = predicate_tables(load_arms(sweep_db), 0.020)
     pairs = {(r[0], r[1], r[2]): r for r in t.rows}
@@ -236,10 +236,10 @@ def test_predicate_against_predicate_at_fixed_margin_and_matched_hazard(sweep_db
 
 
 def test_composite_sweep_figure_draws_one_curve_per_span_margin(sweep_db, tmp_path):
-    from twoterm_cli.report import build_report
-    from twoterm_cli.report.figure import composite_sweep_figure
-    from twoterm_cli.report.files import write_report
-    from twoterm_cli.report.styles import predicate_style
+    from twoterm_cli.results.report import build_report
+    from twoterm_cli.results.report.figure import composite_sweep_figure
+    from twoterm_cli.results.report.files import write_report
+    from twoterm_cli.results.report.styles import predicate_style
 
     arms = load_arms(sweep_db)
     fig = composite_sweep_figure("sweep", [a for a in arms if a.config.predicate in ("none", "composite")], 0.020)

@@ -16,13 +16,13 @@ FACADE = PKG.parent / "twoterm"
 LAYERS = [
     ("__init__", "errors", "control", "seeds", "_resources", "arms", "protocols"),  # foundation: plain data and constants
     ("filter",),  # the pure-numpy core
-    ("sensing", "geometry", "mjc"),  # geometry providers; mjc: MuJoCo C functions for compiled loops
+    ("providers",),  # geometry providers; mjc: MuJoCo C functions for compiled loops
     ("workcells",),  # MJCF builders, the robosuite environment, the lean stepper
     ("policies",),
-    ("records", "episodes", "sharing"),  # the rollout loop
+    ("rollout",),  # the rollout loop
     ("store",),
-    ("build", "executor", "ray_executor", "experiments", "envs", "training"),  # envs: the episode as a Gymnasium env; an arm's filter as a wrapper
-    ("stats", "report", "video", "episode_view"),  # video: stored episodes re-simulated, checked and rendered; episode_view: one stored episode's summary and plot
+    ("running",),  # envs: the episode as a Gymnasium env; an arm's filter as a wrapper
+    ("results",),  # video: stored episodes re-simulated, checked and rendered; episode_view: one stored episode's summary and plot
     ("cli", "__main__"),
 ]
 LAYER = {name: i for i, names in enumerate(LAYERS) for name in names}
@@ -105,7 +105,7 @@ def test_no_import_circle():
 
 
 def test_filter_core_loads_no_simulator():
-    code = ("import sys, twoterm_cli.filter, twoterm_cli.sensing, twoterm_cli.arms;"
+    code = ("import sys, twoterm_cli.filter, twoterm_cli.providers.sensing, twoterm_cli.arms;"
             "bad = [m for m in ('mujoco', 'robosuite', 'torch') if m in sys.modules]; print(bad); sys.exit(bool(bad))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr

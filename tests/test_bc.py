@@ -17,7 +17,7 @@ from twoterm_cli.policies.registry import label, policy_digest, resolve
 
 torch = pytest.importorskip("torch")
 
-from twoterm_cli.training import TrainConfig, clean_action, train_policy  # noqa: E402
+from twoterm_cli.running.training import TrainConfig, clean_action, train_policy  # noqa: E402
 
 TINY = dict(workcell="frontier_bench", demos=2, epochs=3, hidden=(16, 16), batch=64, chunk=3)
 

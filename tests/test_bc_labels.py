@@ -2,7 +2,7 @@
 
 from twoterm_cli.arms import ArmConfig
 from twoterm_cli.policies.registry import label
-from twoterm_cli.report.export import arm_columns
+from twoterm_cli.results.report.export import arm_columns
 
 
 def test_plain_bc_is_labelled_by_the_checkpoint_it_meant_on_the_workcell():

@@ -99,8 +99,8 @@ def test_cli_refuses_the_arm_before_any_episode(tmp_path):
 
 
 def test_arms_carry_the_digest_of_their_own_task():
-    from twoterm_cli.experiments import Settings
-    from twoterm_cli.experiments.commands import reach
+    from twoterm_cli.running.experiments import Settings
+    from twoterm_cli.running.experiments.commands import reach
 
     s = Settings(workcells=("frontier_bench", "reach_can_72_196", "second_policy"), policy="bc", episodes=1)
     arms = {a.workcell: a for a in reach(s).arms}
@@ -110,7 +110,7 @@ def test_arms_carry_the_digest_of_their_own_task():
 
 
 def test_the_paper_protocol_on_bc_resolves_every_experiments_checkpoint():
-    from twoterm_cli.experiments import Settings, load_protocol, plan_study
+    from twoterm_cli.running.experiments import Settings, load_protocol, plan_study
     from twoterm_cli.policies.bc_tasks import checkpoint_for
 
     study = plan_study(load_protocol("paper"), Settings(workcells=("frontier_bench",), policy="bc", workers=1), episodes=2)
@@ -131,7 +131,7 @@ def test_study_cli_takes_policy_and_an_experiment_keeps_its_own(tmp_path):
     r = CliRunner().invoke(app, ["study", str(proto), "--policy", "bc", "--dry-run", "--no-estimate"])
     assert r.exit_code == 0, r.output
     assert "bc" in r.output and "scripted" in r.output
-    from twoterm_cli.experiments import Settings, load_protocol, plan_study
+    from twoterm_cli.running.experiments import Settings, load_protocol, plan_study
 
     study = plan_study(load_protocol(str(proto)), Settings(workcells=("frontier_bench",), policy="bc", workers=1))
     assert sorted((a.workcell, a.policy) for a in study.arms) == [("frontier_bench", "scripted"), ("reach_can_72_119", "bc")]
@@ -143,7 +143,7 @@ def test_study_cli_takes_policy_and_an_experiment_keeps_its_own(tmp_path):
 
 def test_demos_come_from_the_workcells_own_scripted_policy(tmp_path):
     from twoterm_cli.policies.scripted import ScriptedArc
-    from twoterm_cli.training import TrainingError, collect_demos, demo_episode
+    from twoterm_cli.running.training import TrainingError, collect_demos, demo_episode
     from twoterm_cli.workcells.env import Workcell
 
     spec = load("second_policy")
@@ -163,7 +163,7 @@ def test_demos_come_from_the_workcells_own_scripted_policy(tmp_path):
 
 
 def test_show_prints_the_command_that_rebuilds_the_checkpoint():
-    from twoterm_cli.training import train_command
+    from twoterm_cli.running.training import train_command
 
     cmd = train_command(load_checkpoint(CKPT_DIR / "bc_bowl_arc.npz").meta)
     assert cmd.startswith("twoterm policy train --workcell second_policy --demos 200 --epochs 60 --seed 0 "

@@ -7,7 +7,7 @@ from hypothesis import given, settings, strategies as st
 from typer.testing import CliRunner
 
 from twoterm_cli.cli import app
-from twoterm_cli.stats import (EXACT_SCAN_MAX, SAMPLE_SIZE_CAP, matched_episodes_needed, mcnemar_power, normal_sample_size,
+from twoterm_cli.results.stats import (EXACT_SCAN_MAX, SAMPLE_SIZE_CAP, matched_episodes_needed, mcnemar_power, normal_sample_size,
                                sample_size)
 
 #: The issue's cases (each printed nothing in 15 s, or took 7.7 s, before).

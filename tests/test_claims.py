@@ -9,9 +9,9 @@ from typer.testing import CliRunner
 
 from twoterm_cli.arms import ArmConfig
 from twoterm_cli.cli import app
-from twoterm_cli.report import load_arms
-from twoterm_cli.report.claims import ClaimsError, evaluate, load_claims, parse_claims, verdict
-from twoterm_cli.stats import mcnemar_exact, paired_difference_interval, wilson
+from twoterm_cli.results.report import load_arms
+from twoterm_cli.results.report.claims import ClaimsError, evaluate, load_claims, parse_claims, verdict
+from twoterm_cli.results.stats import mcnemar_exact, paired_difference_interval, wilson
 from twoterm_cli.store import open_store
 
 from _synthetic import synthetic_record

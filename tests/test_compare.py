@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from twoterm import Settings, experiments, open_store, run_plan
 from twoterm_cli.cli import app
-from twoterm_cli.report.agreement import NoCommonArms, SchemaMismatch, compare_databases, holm
+from twoterm_cli.results.report.agreement import NoCommonArms, SchemaMismatch, compare_databases, holm
 from twoterm_cli.store import ForeignDatabase, StoreError
 from twoterm_cli.store.provenance import collect
 

@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 
 from twoterm_cli.cli import app
 from twoterm_cli.errors import InputError, UnknownName
-from twoterm_cli.experiments import Settings, fallback, frontier, noise
+from twoterm_cli.running.experiments import Settings, fallback, frontier, noise
 from twoterm_cli.filter import registry
 from twoterm_cli.filter.fallbacks import BarrierProjection, Retreat, SampledSearch
 from twoterm_cli.filter.params import parameters
@@ -182,7 +182,7 @@ def _study(extra: str, kind: str = "fallback") -> str:
 def test_study_files_set_declared_parameters_by_their_keys_and_aliases():
     import tomllib
 
-    from twoterm_cli.experiments.study import ProtocolError, parse_protocol, plan_study
+    from twoterm_cli.running.experiments.study import ProtocolError, parse_protocol, plan_study
 
     s = Settings(workcells=("frontier_bench",), episodes=1, workers=1)
 

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from twoterm_cli.arms import ArmConfig
 from twoterm_cli.cli import app
-from twoterm_cli.episode_view import load_trace, summary
+from twoterm_cli.results.episode_view import load_trace, summary
 from twoterm_cli.store import open_store
 
 from _synthetic import synthetic_record
@@ -83,7 +83,7 @@ def test_schema_doc_first_intervention_query(db):
 
 
 def _figure(db, allowance_m=0.020):
-    from twoterm_cli.episode_view import trace_figure
+    from twoterm_cli.results.episode_view import trace_figure
 
     path, plain, filt = db
     store = open_store(str(path), readonly=True)
@@ -112,7 +112,7 @@ def test_plot_interventions_have_their_own_axis_and_hazard_steps_are_shaded(db):
     import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D
 
-    from twoterm_cli.episode_view import hazard_intervals
+    from twoterm_cli.results.episode_view import hazard_intervals
 
     fig = _figure(db)
     try:
@@ -171,7 +171,7 @@ def test_plot_without_hazard_shades_nothing(db):
 def test_an_episode_that_failed_at_once_still_plots(tmp_path):
     import warnings
 
-    from twoterm_cli.episode_view import plot_traces
+    from twoterm_cli.results.episode_view import plot_traces
 
     store = open_store(str(tmp_path / "f.db"))
     arm = store.arm_id(ArmConfig("w", "scripted", "conjunctive", 0.03, None, "retreat"))

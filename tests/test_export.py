@@ -9,9 +9,9 @@ import pytest
 from typer.testing import CliRunner
 
 from twoterm_cli.arms import ArmConfig
-from twoterm_cli.build import fallback_params
+from twoterm_cli.running.build import fallback_params
 from twoterm_cli.cli import app
-from twoterm_cli.report.export import write_export
+from twoterm_cli.results.report.export import write_export
 from twoterm_cli.store import open_store
 
 from _synthetic import synthetic_record
@@ -194,7 +194,7 @@ def test_every_column_is_documented(db):
     named = set(re.findall(r"`([a-z_]+)`", section))
     path, _ = db
     cols = write_export(open_store(str(path), readonly=True), 0.02, io.StringIO()).columns
-    from twoterm_cli.report.export import ARM_COLUMN_TYPES, arm_columns
+    from twoterm_cli.results.report.export import ARM_COLUMN_TYPES, arm_columns
 
     for i, c in enumerate(ARMS.values()):  # every column an arm has is typed, or a parameter column
         assert all(k in ARM_COLUMN_TYPES or k.startswith(("fallback_", "extra_")) for k in arm_columns(i, c))

@@ -333,8 +333,8 @@ def test_slow_down_factor_is_declared_and_reaches_cli_study_and_labels(tmp_path)
     from typer.testing import CliRunner
 
     from twoterm_cli.cli import app
-    from twoterm_cli.experiments import Settings, fallback
-    from twoterm_cli.experiments.study import ProtocolError, parse_protocol, plan_study
+    from twoterm_cli.running.experiments import Settings, fallback
+    from twoterm_cli.running.experiments.study import ProtocolError, parse_protocol, plan_study
     from twoterm_cli.filter import SlowDown, registry
 
     with pytest.raises(ValueError, match=r"factor must be a number in \(0, 1\), got 1.0"):

@@ -5,10 +5,10 @@ no figure that only repeats another."""
 import pytest
 
 from twoterm_cli.arms import ArmConfig
-from twoterm_cli.report import build_report, load_arms
-from twoterm_cli.report.figure import (COLUMN_IN, INTERVAL_NOTE, clearance_figure, composite_sweep_figure, fallback_figure,
+from twoterm_cli.results.report import build_report, load_arms
+from twoterm_cli.results.report.figure import (COLUMN_IN, INTERVAL_NOTE, clearance_figure, composite_sweep_figure, fallback_figure,
                                        frontier_arms, frontier_figure, frontier_series)
-from twoterm_cli.report.layout import Label, data_outside_axes, place_labels, rates_outside, text_box, text_overlaps
+from twoterm_cli.results.report.layout import Label, data_outside_axes, place_labels, rates_outside, text_box, text_overlaps
 
 from _figure_db import N, WC, checked_save, figure_db
 from _synthetic import synthetic_record
@@ -116,7 +116,7 @@ def test_fallback_figure_follows_the_papers_order(arms):
 def test_clearance_strips_are_a_column_wide(arms, tmp_path):
     from PIL import Image
 
-    from twoterm_cli.report.figure import save
+    from twoterm_cli.results.report.figure import save
 
     fa = frontier_arms(arms)
     fig = clearance_figure("Tightest simultaneous clearance", fa, 0.020)
@@ -142,7 +142,7 @@ def test_composite_sweep_labels_are_joined_and_clear(arms):
 
 
 def test_every_report_figure_passes_the_checks_and_none_repeats_another(tmp_path, monkeypatch):
-    from twoterm_cli.report.files import write_report
+    from twoterm_cli.results.report.files import write_report
 
     store = figure_db(tmp_path / "fig.db")
     # A contact-monitor arm (the off-frontier dot chart) and a sensing-error arm (the noise figure).
@@ -166,7 +166,7 @@ def test_every_report_figure_passes_the_checks_and_none_repeats_another(tmp_path
 
 
 def test_a_second_workcell_brings_back_the_combined_figures(tmp_path, monkeypatch):
-    from twoterm_cli.report.files import write_report
+    from twoterm_cli.results.report.files import write_report
 
     store = figure_db(tmp_path / "fig.db")
     run = store.start_run("more", [])

@@ -82,7 +82,7 @@ def test_usage_errors_are_one_line_like_every_other_error():
 
 
 def test_stored_names_are_accepted_and_inapplicable_options_refused(tmp_path):
-    from twoterm_cli.experiments import Settings, fallback, frontier
+    from twoterm_cli.running.experiments import Settings, fallback, frontier
 
     s = Settings(workcells=("frontier_bench",), episodes=1, workers=1)
     for name in ("conjunctive", "conj", "two_site", "two-site", "composite", "gap_box"):

@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 
 from twoterm_cli.arms import ArmConfig
 from twoterm_cli.cli import app
-from twoterm_cli.experiments import Settings, fallback, frontier, noise
+from twoterm_cli.running.experiments import Settings, fallback, frontier, noise
 from twoterm_cli.policies.base import checkpoint_digest
 
 def _text():

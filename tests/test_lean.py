@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from twoterm_cli.episodes import episode_rng, run_episode
+from twoterm_cli.rollout.episodes import episode_rng, run_episode
 from twoterm_cli.policies.registry import make_policy
 from twoterm_cli.workcells.env import Workcell
 from twoterm_cli.workcells.lean import LeanStepper, LeanUnsupported

@@ -90,7 +90,7 @@ def test_the_libero_clone_runs_an_episode_on_libero_s_scene():
     reach, which a clone that ignored the payload, a wrong frame or a wrong
     checkpoint would not do.
     """
-    from twoterm_cli.episodes import start_episode
+    from twoterm_cli.rollout.episodes import start_episode
     from twoterm_cli.policies.bc import BCPolicy, features
     from twoterm_cli.policies.registry import make_policy
     from twoterm_cli.workcells.env import Workcell

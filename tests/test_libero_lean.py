@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from twoterm_cli.arms import ArmConfig
-from twoterm_cli.build import make_filter, make_noise
-from twoterm_cli.episodes import run_episode
+from twoterm_cli.running.build import make_filter, make_noise
+from twoterm_cli.rollout.episodes import run_episode
 from twoterm_cli.policies.registry import make_policy
 from twoterm_cli.seeds import LAYOUT_STREAM, episode_rng
-from twoterm_cli.sharing import ArmRun, branch_mode, run_shared
+from twoterm_cli.rollout.sharing import ArmRun, branch_mode, run_shared
 from twoterm_cli.workcells.env import Workcell
 from twoterm_cli.workcells.lean import LeanStepper
 from twoterm_cli.workcells.spec import load

@@ -6,7 +6,7 @@ from typer.testing import CliRunner
 
 from twoterm_cli._resources import protocols_dir
 from twoterm_cli.cli import app
-from twoterm_cli.experiments import Settings, estimate, load_protocol, plan_study
+from twoterm_cli.running.experiments import Settings, estimate, load_protocol, plan_study
 from twoterm_cli.workcells.spec import builtin_names, load
 
 

@@ -208,7 +208,7 @@ def test_scripted_policy_completes_the_frontier_bench_task_on_most_of_seeds_0_to
     with `env.step` on success, docs/backends.md), the workcell's own
     300-step budget; a success ends its episode early.
     """
-    from twoterm_cli.episodes import run_episode
+    from twoterm_cli.rollout.episodes import run_episode
     from twoterm_cli.policies.registry import make_policy
 
     wc = Workcell(load("libero_frontier_bench"), backend="lean")

@@ -51,7 +51,7 @@ def test_every_planner_argument_is_shown():
     """docs/library.md passes every argument of the experiment planners by name (the composite's floors_m among them)."""
     import inspect
 
-    from twoterm_cli.experiments import commands
+    from twoterm_cli.running.experiments import commands
 
     text = DOC.read_text()
     for fn in (commands.frontier, commands.fallback, commands.noise, commands.occupancy):

@@ -110,7 +110,7 @@ def test_prompt_and_gripper_postprocessing():
 
 
 def test_short_episode_through_the_real_adapter():
-    from twoterm_cli.episodes import run_episode
+    from twoterm_cli.rollout.episodes import run_episode
     from twoterm_cli.workcells.env import Workcell
     from twoterm_cli.workcells.spec import load
 
@@ -210,7 +210,7 @@ def _openvla_pipeline(raw: np.ndarray) -> np.ndarray:
 def test_libero_episode_feeds_libero_s_own_observation_rotated_and_resized():
     """End to end in a LIBERO workcell: settle steps, the suite's unnorm key, the task language, and the image."""
     pytest.importorskip("libero", reason="LIBERO is not installed (the libero extra)")
-    from twoterm_cli.episodes import run_episode
+    from twoterm_cli.rollout.episodes import run_episode
     from twoterm_cli.workcells.env import Workcell
     from twoterm_cli.workcells.libero_scene import resolve_task
     from twoterm_cli.workcells.spec import load

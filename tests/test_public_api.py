@@ -18,7 +18,7 @@ def test_every_public_name_is_documented_and_exported_once():
     missing = sorted(n for n in names if n not in listed and n != "__version__")
     assert not missing, f"in twoterm.__all__ but not in docs/library.md's list: {missing}"
     gym_names = set(re.findall(r"`([A-Za-z_]+)`", section[section.index("`twoterm.gym`"):]))
-    from twoterm_cli.envs import __all__ as gym_all  # the names twoterm.gym re-exports
+    from twoterm_cli.running.envs import __all__ as gym_all  # the names twoterm.gym re-exports
 
     assert set(gym_all) <= gym_names
 

@@ -19,7 +19,7 @@ from twoterm_cli.store.engine import database_url
 
 ray = pytest.importorskip("ray", reason="the ray extra is not installed: pip install '.[ray]'")
 
-from twoterm_cli.ray_executor import RayExecutor, actor_env  # noqa: E402
+from twoterm_cli.running.ray_executor import RayExecutor, actor_env  # noqa: E402
 
 STEPS = 15
 

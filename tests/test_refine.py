@@ -5,7 +5,7 @@ from dataclasses import replace
 import pytest
 
 from twoterm_cli.arms import ArmConfig
-from twoterm_cli.experiments import next_refinement
+from twoterm_cli.running.experiments import next_refinement
 from twoterm_cli.store import open_store
 
 from _synthetic import synthetic_record

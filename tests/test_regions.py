@@ -21,7 +21,7 @@ import pytest
 
 from twoterm_cli.filter.boxes import Box, BoxWorld
 from twoterm_cli.filter.regions import REGION_KINDS, Shape, TerminalPair, module_frame, register_region
-from twoterm_cli.geometry import MujocoGeometry
+from twoterm_cli.providers.geometry import MujocoGeometry
 from twoterm_cli.workcells.builders import module_body, module_terminals, region_references
 from twoterm_cli.workcells.spec import ModuleSpec
 

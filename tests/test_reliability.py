@@ -24,7 +24,7 @@ from typer.testing import CliRunner
 
 from twoterm_cli.arms import ArmConfig
 from twoterm_cli.cli import app
-from twoterm_cli.experiments import ExperimentError, Settings, frontier
+from twoterm_cli.running.experiments import ExperimentError, Settings, frontier
 from twoterm_cli.store import open_store
 from twoterm_cli.store.engine import head_revision
 

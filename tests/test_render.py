@@ -90,7 +90,7 @@ def test_gallery_of_hazard_episodes(db, tmp_path):
     assert "hazard at 1000 mm" in page and "http" not in page  # the page refers to no other host
     assert len(list(imageio.imiter(mp4))) == STEPS + 1 and imageio.imread(png).shape[0] == H
     # The library reports progress before each episode and at the end (the CLI's progress bar draws it).
-    from twoterm_cli.video.gallery import render_gallery
+    from twoterm_cli.results.video.gallery import render_gallery
 
     calls = []
     res = render_gallery(open_store(str(db), readonly=True), "2", "hazard", tmp_path / "g3", limit=1, allowance_m=1.0,
@@ -110,7 +110,7 @@ def test_gallery_of_hazard_episodes(db, tmp_path):
 def test_discordant_question_picks_the_seeds_whose_outcome_differs(tmp_path):
     from _synthetic import synthetic_record
     from twoterm_cli.arms import ArmConfig
-    from twoterm_cli.video.gallery import Where, pick_episodes
+    from twoterm_cli.results.video.gallery import Where, pick_episodes
 
     store = open_store(str(tmp_path / "s.db"))
     run = store.start_run("synthetic", [])
@@ -133,7 +133,7 @@ def test_discordant_question_picks_the_seeds_whose_outcome_differs(tmp_path):
 def test_overlay_text_is_legible_at_the_output_size():
     from PIL import Image, ImageDraw
 
-    from twoterm_cli.video.compose import MIN_TEXT_PX, _font, annotate, text_size, wrap
+    from twoterm_cli.results.video.compose import MIN_TEXT_PX, _font, annotate, text_size, wrap
 
     title = "arm 12: composite, 20 mm, floor 5 mm, barrier_projection  seed 123"
     lines = ["step 299  module 2  terminals -12.3 / 145.6 mm", "slack -12.3 mm", "INTERVENED: barrier_projection"]

@@ -9,12 +9,12 @@ from typer.testing import CliRunner
 
 from twoterm_cli.arms import ArmConfig
 from twoterm_cli.cli import app
-from twoterm_cli.report import build_report, load_arms
-from twoterm_cli.report.figure import MIN_SPAN, _span, coincident_groups, frontier_figure, frontier_series, off_frontier_arms
-from twoterm_cli.report.styles import predicate_style
-from twoterm_cli.report.render import to_csv, to_latex, to_markdown
-from twoterm_cli.report.tables import arms_table, fallback_tables
-from twoterm_cli.stats import (matched_episodes_needed, mcnemar_exact, mcnemar_power, min_detectable_difference, paired,
+from twoterm_cli.results.report import build_report, load_arms
+from twoterm_cli.results.report.figure import MIN_SPAN, _span, coincident_groups, frontier_figure, frontier_series, off_frontier_arms
+from twoterm_cli.results.report.styles import predicate_style
+from twoterm_cli.results.report.render import to_csv, to_latex, to_markdown
+from twoterm_cli.results.report.tables import arms_table, fallback_tables
+from twoterm_cli.results.stats import (matched_episodes_needed, mcnemar_exact, mcnemar_power, min_detectable_difference, paired,
                                   wilson)
 from twoterm_cli.store import open_store
 
@@ -180,7 +180,7 @@ def test_figure_series_coordinates_and_labels(synthetic_db):
 
 def test_styles_are_stable_and_cover_the_registry():
     from twoterm_cli.filter.registry import FALLBACKS, PREDICATES
-    from twoterm_cli.report.styles import PREDICATE_STYLES, UNFILTERED, Style, fallback_style
+    from twoterm_cli.results.report.styles import PREDICATE_STYLES, UNFILTERED, Style, fallback_style
 
     # Every registered kind has a style: its own, or the default grey the docstring promises (a new kind needs no entry).
     assert all(isinstance(predicate_style(p), Style) and predicate_style(p) != UNFILTERED for p in PREDICATES)
@@ -224,7 +224,7 @@ def test_build_report_tables(synthetic_db):
     assert keys[0] == "reach" and any(k.startswith("frontier_") for k in keys) and any(k.startswith("fallback_") for k in keys)
 
 
-# Power of McNemar's exact test, against computations that share nothing with twoterm_cli.stats's.
+# Power of McNemar's exact test, against computations that share nothing with twoterm_cli.results.stats's.
 
 @functools.lru_cache(maxsize=None)
 def _p(b, c):
@@ -346,7 +346,7 @@ def _rich_db(tmp_path):
 
 
 def test_occupancy_rates_show_one_step_in_thousands(tmp_path):
-    from twoterm_cli.report.tables import occupancy_table
+    from twoterm_cli.results.report.tables import occupancy_table
 
     _, store = _rich_db(tmp_path)
     t = occupancy_table(load_arms(store))
@@ -460,7 +460,7 @@ def test_html_report_is_one_self_contained_page(tmp_path):
 
 
 def test_figure_arm_selection(tmp_path):
-    from twoterm_cli.report.files import ArmSelection
+    from twoterm_cli.results.report.files import ArmSelection
 
     _, store = _rich_db(tmp_path)
     arms = load_arms(store, workcell=WC)
@@ -500,7 +500,7 @@ def test_report_run_keeps_the_baseline_an_earlier_run_stored(tmp_path):
 
 
 def test_power_note_and_mdd_cells():
-    from twoterm_cli.report.compare import mdd, pairs_needed_for, power_note
+    from twoterm_cli.results.report.compare import mdd, pairs_needed_for, power_note
 
     need = pairs_needed_for(0.1)
     assert power_note(need) is None and "too few" in power_note(need - 1)

@@ -8,12 +8,12 @@ from pathlib import Path
 import pytest
 
 from twoterm_cli.arms import ArmConfig
-from twoterm_cli.report import build_report, load_arms
-from twoterm_cli.report.compare import pct, pp
-from twoterm_cli.report.files import write_report
-from twoterm_cli.report.figure import occupancy_figure
-from twoterm_cli.report.render import to_csv
-from twoterm_cli.report.tables import fallback_tables
+from twoterm_cli.results.report import build_report, load_arms
+from twoterm_cli.results.report.compare import pct, pp
+from twoterm_cli.results.report.files import write_report
+from twoterm_cli.results.report.figure import occupancy_figure
+from twoterm_cli.results.report.render import to_csv
+from twoterm_cli.results.report.tables import fallback_tables
 from twoterm_cli.store import open_store
 
 from _synthetic import synthetic_record
@@ -23,7 +23,7 @@ WC = "frontier_bench"
 
 
 def test_occupancy_figure_counts_the_experiments_episodes_not_every_arms():
-    from twoterm_cli.report.data import ArmData, EpisodeSummary
+    from twoterm_cli.results.report.data import ArmData, EpisodeSummary
 
     ep = EpisodeSummary(True, 0.05, 10, 0)
     counting = ArmData(1, ArmConfig("fixed_bench_72", "scripted"), {s: ep for s in range(3)},

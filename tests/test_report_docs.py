@@ -8,8 +8,8 @@ from typer.testing import CliRunner
 
 from twoterm_cli.arms import ArmConfig
 from twoterm_cli.cli import app
-from twoterm_cli.report import build_report, load_arms
-from twoterm_cli.report.files import write_report
+from twoterm_cli.results.report import build_report, load_arms
+from twoterm_cli.results.report.files import write_report
 from twoterm_cli.store import open_store
 
 from _synthetic import synthetic_record
@@ -75,7 +75,7 @@ def test_arm_data_repr_is_one_short_line(store):
 def test_arm_data_has_one_style_counts_of_episodes_properties_the_rest_methods(store):
     import inspect
 
-    from twoterm_cli.report.data import ArmData
+    from twoterm_cli.results.report.data import ArmData
 
     props = {k for k, v in vars(ArmData).items() if isinstance(v, property)}
     assert props == {"n", "errors"}

@@ -9,10 +9,10 @@ import pytest
 from typer.testing import CliRunner
 
 from twoterm_cli.arms import ArmConfig
-from twoterm_cli.build import fallback_params
+from twoterm_cli.running.build import fallback_params
 from twoterm_cli.cli import app
-from twoterm_cli.report import load_arms
-from twoterm_cli.report.drill import TRACE_POINTS, _Steps, _spans, _X0, _X1, episode_drill, references, trace_svg
+from twoterm_cli.results.report import load_arms
+from twoterm_cli.results.report.drill import TRACE_POINTS, _Steps, _spans, _X0, _X1, episode_drill, references, trace_svg
 from twoterm_cli.store import open_store
 
 from _synthetic import synthetic_record

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from twoterm_cli.arms import ArmConfig
-from twoterm_cli.episodes import run_episode
+from twoterm_cli.rollout.episodes import run_episode
 from twoterm_cli.policies.registry import make_policy
-from twoterm_cli.build import make_filter, make_noise
-from twoterm_cli.sharing import ArmRun, run_shared
+from twoterm_cli.running.build import make_filter, make_noise
+from twoterm_cli.rollout.sharing import ArmRun, run_shared
 from twoterm_cli.workcells.env import Workcell
 from twoterm_cli.workcells.spec import load
 
@@ -42,7 +42,7 @@ def _same(a, b, where):
 @pytest.mark.slow
 def test_shared_equals_from_scratch(monkeypatch):
     """Both ways of branching (restore in process, fork) give every arm exactly its from-scratch episode."""
-    from twoterm_cli import sharing
+    from twoterm_cli.rollout import sharing
 
     wc = Workcell(load("frontier_bench"), backend="lean")  # the default stepping path
     pol = make_policy("scripted")
@@ -78,7 +78,7 @@ def test_shared_equals_from_scratch(monkeypatch):
 def test_arms_that_execute_the_same_actions_ride_one_branch(monkeypatch):
     """Conjunctive 20 mm and composite 20/5 mm first reject at one step and retreat alike until the floor binds:
     one branch carries both (each with its own decisions), then splits; every record is its from-scratch episode."""
-    from twoterm_cli import sharing
+    from twoterm_cli.rollout import sharing
 
     arms = {"none": ARMS["none"],
             "conj": ArmConfig("frontier_bench", "scripted", "conjunctive", 0.02, None, "retreat"),
@@ -243,8 +243,8 @@ def test_a_refused_fork_falls_back_to_the_same_records_from_scratch(monkeypatch)
     import errno
     import os
 
-    from twoterm_cli import sharing
-    from twoterm_cli.executor import SeedTask, WorkerState
+    from twoterm_cli.rollout import sharing
+    from twoterm_cli.running.executor import SeedTask, WorkerState
 
     from dataclasses import replace
 
@@ -274,7 +274,7 @@ def test_a_worker_keeps_few_simulators_and_a_rebuilt_one_gives_the_same_episodes
     # space than the kernel lets a process fork with, and stop branching.
     from dataclasses import replace
 
-    from twoterm_cli.executor import SeedTask, WorkerState
+    from twoterm_cli.running.executor import SeedTask, WorkerState
 
     closed = []
     real_close = Workcell.close

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from twoterm_cli.arms import ArmConfig
-from twoterm_cli.episodes import episode_rng, run_episode
+from twoterm_cli.rollout.episodes import episode_rng, run_episode
 from twoterm_cli.filter import Conjunctive, RuntimeFilter, box_distance, retreat
 from twoterm_cli.policies.registry import make_policy
-from twoterm_cli.build import make_filter
+from twoterm_cli.running.build import make_filter
 from twoterm_cli.control import FORECAST_GAIN_M
 from twoterm_cli.workcells.calibration import measure_forecast_gain
 from twoterm_cli.workcells.env import Workcell
@@ -73,7 +73,7 @@ def test_compiled_queries_equal_the_python_loops_bit_for_bit(name):
     # The compiled loops call the same mj_geomDistance on the same scratch data
     # in the same order; every answer must be the same double, along a real
     # trajectory, for every query kind, touching and apart, one payload geom or several.
-    from twoterm_cli import geometry
+    from twoterm_cli.providers import geometry
 
     if geometry._query_c is None:
         pytest.skip("MuJoCo's shared library is not next to the bindings on this platform")
@@ -191,14 +191,14 @@ def _unfiltered_tight(wc, pol, seed):
 _DIGEST = """
 import hashlib, sys
 from twoterm_cli.arms import ArmConfig
-from twoterm_cli.episodes import run_episode
+from twoterm_cli.rollout.episodes import run_episode
 from twoterm_cli.policies.registry import make_policy
-from twoterm_cli.build import make_filter
+from twoterm_cli.running.build import make_filter
 from twoterm_cli.workcells.env import Workcell
 from twoterm_cli.workcells.spec import load
 arm = ArmConfig("frontier_bench", "scripted", "composite", 0.02, 0.005, "retreat", noise_kind="terminal", noise_sigma_m=0.005)
 rec = run_episode(Workcell(load("frontier_bench")), make_policy("scripted"), 11, make_filter(arm),
-                  __import__("twoterm_cli.build", fromlist=["x"]).make_noise(arm), max_steps=90).record
+                  __import__("twoterm_cli.running.build", fromlist=["x"]).make_noise(arm), max_steps=90).record
 h = hashlib.sha256()
 for a in (rec.payload_pos, rec.true_clearance, rec.seen_clearance, rec.rejected, rec.slack, rec.contact, rec.cmd, rec.exec):
     h.update(a.tobytes())

@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 
 from twoterm_cli._resources import protocols_dir
 from twoterm_cli.cli import app
-from twoterm_cli.experiments import ProtocolError, Settings, estimate, load_protocol, plan_study
+from twoterm_cli.running.experiments import ProtocolError, Settings, estimate, load_protocol, plan_study
 
 SMALL = textwrap.dedent(
     """

@@ -13,10 +13,10 @@ from typer.testing import CliRunner
 
 from twoterm_cli.arms import ArmConfig
 from twoterm_cli.cli import app
-from twoterm_cli.report import build_report, load_arms
-from twoterm_cli.report.render import to_csv, to_markdown
-from twoterm_cli.report.tables import fallback_tables, forecast_table
-from twoterm_cli.stats import mcnemar_exact, paired_difference_interval, sample_size
+from twoterm_cli.results.report import build_report, load_arms
+from twoterm_cli.results.report.render import to_csv, to_markdown
+from twoterm_cli.results.report.tables import fallback_tables, forecast_table
+from twoterm_cli.results.stats import mcnemar_exact, paired_difference_interval, sample_size
 from twoterm_cli.store import open_store
 
 from _synthetic import synthetic_record

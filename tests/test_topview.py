@@ -3,7 +3,7 @@ no text over text (matplotlib's measured extents), the canvas used."""
 
 import pytest
 
-from twoterm_cli.report.layout import text_overlaps
+from twoterm_cli.results.report.layout import text_overlaps
 from twoterm_cli.workcells.spec import load
 from twoterm_cli.workcells.topview import topview_figure, write_topview
 

@@ -155,7 +155,7 @@ def test_unknown_payload_and_policy(tmp_path):
     msg = _bad(tmp_path, GOOD.replace('payload = "carton"', 'payload = "cartn"'), "payload")
     assert "did you mean 'carton'" in msg
     # The policy's name is checked against the policy registry when an experiment plans (file and field named).
-    from twoterm_cli.experiments import Settings
+    from twoterm_cli.running.experiments import Settings
 
     p = tmp_path / "pol.toml"
     p.write_text(GOOD.replace("max_steps = 50", 'max_steps = 50\npolicy = "scripte"'))

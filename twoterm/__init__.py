@@ -24,13 +24,14 @@ only when a workcell is built.
 
 from __future__ import annotations
 
-from twoterm_cli import __version__, experiments
+from twoterm_cli import __version__
+from twoterm_cli.running import experiments
 from twoterm_cli.arms import ArmConfig
 from twoterm_cli.control import FORECAST_GAIN_M
-from twoterm_cli.build import make_fallback, make_filter, make_noise, make_predicate
-from twoterm_cli.episodes import EpisodeResult, run_episode
+from twoterm_cli.running.build import make_fallback, make_filter, make_noise, make_predicate
+from twoterm_cli.rollout.episodes import EpisodeResult, run_episode
 from twoterm_cli.errors import InputError, PolicyFailure, SimulationFailure, StoreError, TwotermError, UnknownName
-from twoterm_cli.experiments import Settings, load_protocol, plan_study, run_plan, run_study
+from twoterm_cli.running.experiments import Settings, load_protocol, plan_study, run_plan, run_study
 from twoterm_cli.filter import (
     CONTACT,
     TERMINALS,
@@ -58,17 +59,17 @@ from twoterm_cli.filter.registry import predicate as predicate_entry
 from twoterm_cli.filter.registry import register_fallback, register_predicate
 from twoterm_cli.policies.base import Policy
 from twoterm_cli.policies.registry import make_policy
-from twoterm_cli.records import EpisodeRecord
-from twoterm_cli.report.agreement import Agreement, compare_databases
-from twoterm_cli.report.data import ArmData, EpisodeSummary, load_arms
+from twoterm_cli.rollout.records import EpisodeRecord
+from twoterm_cli.results.report.agreement import Agreement, compare_databases
+from twoterm_cli.results.report.data import ArmData, EpisodeSummary, load_arms
 from twoterm_cli.seeds import LAYOUT_STREAM, NOISE_STREAM, episode_rng
-from twoterm_cli.sensing import BiasedGeometry, SensingNoise
-from twoterm_cli.stats import mcnemar_exact
+from twoterm_cli.providers.sensing import BiasedGeometry, SensingNoise
+from twoterm_cli.results.stats import mcnemar_exact
 from twoterm_cli.store import Store, open_store
 from twoterm_cli.store.engine import connect_readonly as _connect_readonly
 from twoterm_cli.store.provenance import Provenance
 from twoterm_cli.store.readonly import query
-from twoterm_cli.video import render_video
+from twoterm_cli.results.video import render_video
 from twoterm_cli.workcells.env import Observation, Workcell
 from twoterm_cli.workcells.spec import WorkcellSpec, builtin_names as builtin_workcells, load as load_workcell
 

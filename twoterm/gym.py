@@ -6,7 +6,7 @@
 - ids ``twoterm/FrontierBench-v0`` and ``twoterm/Workcell-v0`` (``workcell=`` any workcell).
 """
 
-from twoterm_cli.envs import (ENV_IDS, OBSERVATION_KEYS, PolicyObservation, SafetyFilterWrapper, WorkcellEnv, make_arm_env,
+from twoterm_cli.running.envs import (ENV_IDS, OBSERVATION_KEYS, PolicyObservation, SafetyFilterWrapper, WorkcellEnv, make_arm_env,
                               register_envs)
 
 __all__ = ["ENV_IDS", "OBSERVATION_KEYS", "PolicyObservation", "SafetyFilterWrapper", "WorkcellEnv", "make_arm_env", "register_envs"]

@@ -22,8 +22,8 @@ def claims(
     excludes no effect), same direction (the interval lies wholly on the paper's side of no effect but misses its
     value), not reproduced, not run (an arm is missing). docs/report.md states the rule.
     """
-    from ..report import load_arms
-    from ..report.claims import claims_tables, evaluate, load_claims, policies
+    from ..results.report import load_arms
+    from ..results.report.claims import claims_tables, evaluate, load_claims, policies
     from ..store import open_store
     from ..store.engine import StoreError, database_url, sqlite_path
 

@@ -23,7 +23,7 @@ from rich.text import Text
 from ..errors import TwotermError
 
 if TYPE_CHECKING:  # the report package loads scipy and statsmodels; every command imports this module
-    from ..report.tables import TableData
+    from ..results.report.tables import TableData
 
 err = Console(stderr=True)
 # Tables go to stdout; when it is a pipe or file, do not squeeze them into 80 columns.

@@ -45,7 +45,7 @@ def compare(
     """
     if not math.isfinite(allowance) or allowance < 0:
         raise InputError(f"--allowance must be a finite number >= 0 mm, got {allowance:g}")
-    from ..report.agreement import check_arm_tokens, compare_databases, summary, to_csv, to_json, to_markdown
+    from ..results.report.agreement import check_arm_tokens, compare_databases, summary, to_csv, to_json, to_markdown
 
     render = {Format.md: to_markdown, Format.csv: to_csv, Format.json: to_json}[fmt]
     ag = compare_databases(db_a, db_b, allowance / 1000.0, workcell, check_arm_tokens(arm or ()))

@@ -70,7 +70,7 @@ def episode(
     that step's action.
     """
     # Imported here, not at the top: the CLI imports this module for --help (docs/architecture.md).
-    from ..episode_view import load_trace, plot_traces, summary
+    from ..results.episode_view import load_trace, plot_traces, summary
     from ..store import open_store
     from ..store.engine import StoreError, database_url, sqlite_path
 

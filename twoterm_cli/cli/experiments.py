@@ -102,8 +102,8 @@ class ExperimentOptions:
 
     def settings(self, default_workcells: tuple[str, ...] = ("frontier_bench",)) -> ex.Settings:
         """Return the library's settings for these options."""
-        from .. import experiments as ex
-        from ..executor import default_workers
+        from ..running import experiments as ex
+        from ..running.executor import default_workers
 
         opts = tuple((k, v) for k, v in (("unnorm_key", self.unnorm_key), ("instruction", self.instruction),
                                          ("trust_remote_code", self.trust_remote_code or None),
@@ -237,7 +237,7 @@ def experiment_options(fn: Callable | None = None, *, exclude: tuple[str, ...] =
 
 def _execute(store, command: str, run, opts: ExperimentOptions):
     """Run ``run(progress)`` under a progress display; Ctrl-C or SIGTERM saves what finished and exits 130/143."""
-    from .. import experiments as ex
+    from ..running import experiments as ex
 
     with _sigterm_as_interrupt() as seen:
         try:
@@ -250,7 +250,7 @@ def _execute(store, command: str, run, opts: ExperimentOptions):
 
 
 def _print_results(store, command: str, arm_ids: list[int], settings: ex.Settings, results: list) -> None:
-    from ..report import command_tables, load_arms
+    from ..results.report import command_tables, load_arms
 
     arms = load_arms(store, arm_ids=arm_ids, seeds=set(settings.seeds))
     for t in command_tables(command, arms, settings.allowance_m):
@@ -280,7 +280,7 @@ def _notes(plan: ex.Plan, opts: ExperimentOptions) -> None:
 
 
 def _run(plan: ex.Plan, opts: ExperimentOptions) -> None:
-    from .. import experiments as ex
+    from ..running import experiments as ex
     from ..store import open_store
 
     _notes(plan, opts)
@@ -293,7 +293,7 @@ def _run(plan: ex.Plan, opts: ExperimentOptions) -> None:
 @experiment_options
 def reach(opts: ExperimentOptions) -> None:
     """Hazard reachability: the unfiltered policy on each workcell; success and tightest simultaneous clearance."""
-    from .. import experiments as ex
+    from ..running import experiments as ex
 
     _run(ex.reach(opts.settings()), opts)
 
@@ -309,7 +309,7 @@ def occupancy(margins: Annotated[str, _opt("--margins", metavar="MM,...", help="
 
     By default on the paper's six fixed benches (72, 50 and 38 mm pairs, at bench height and raised).
     """
-    from .. import experiments as ex
+    from ..running import experiments as ex
 
     _run(ex.occupancy(opts.settings(_FIXED_BENCHES), parse_mm_list(margins, "--margins")), opts)
 
@@ -327,8 +327,8 @@ def frontier(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME",
                                          help="Then add up to K margins, each bisecting the neighbouring margins whose hazard rates differ most, on the same seeds.")] = 0,
              fallback_given: list = (), opts: ExperimentOptions = None) -> None:
     """Predicate-margin frontier: one arm per margin plus the unfiltered arm, McNemar p against it."""
-    from .. import experiments as ex
-    from ..experiments.commands import pred_needs_margin
+    from ..running import experiments as ex
+    from ..running.experiments.commands import pred_needs_margin
     from ..store import open_store
 
     if floor is not None and floors is not None:
@@ -365,8 +365,8 @@ def fallback(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME",
              = "hold,retreat,sampled_search,barrier_projection",
              fallback_given: list = (), opts: ExperimentOptions = None) -> None:
     """Fallback strategies at a fixed predicate and margin: one arm per fallback plus the unfiltered arm."""
-    from .. import experiments as ex
-    from ..experiments.commands import pred_needs_margin
+    from ..running import experiments as ex
+    from ..running.experiments.commands import pred_needs_margin
 
     fbs = [f.strip() for f in fallbacks.split(",") if f.strip()]
     if margin is None and pred_needs_margin(predicate):
@@ -387,8 +387,8 @@ def noise(predicate: Annotated[str, _opt("--predicate", "-p", metavar="NAME", he
           fallback: Annotated[str, _opt("--fallback", metavar="NAME", help=_FB_HELP)] = "retreat",
           fallback_given: list = (), opts: ExperimentOptions = None) -> None:
     """Sensing error: the exact-geometry arm and one arm per standing clearance bias, hazard on true geometry."""
-    from .. import experiments as ex
-    from ..experiments.commands import pred_needs_margin
+    from ..running import experiments as ex
+    from ..running.experiments.commands import pred_needs_margin
 
     if margin is None and pred_needs_margin(predicate):
         margin = 10.0

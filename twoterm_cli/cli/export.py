@@ -49,7 +49,7 @@ def export(
         fmt = "parquet" if out_file is not None and out_file.suffix.lower() in (".parquet", ".pq") else "csv"
     fmt = fmt.lower()
     db = app_db(db)
-    from ..report.export import write_export
+    from ..results.report.export import write_export
     from ..store import open_store
     from ..store.engine import StoreError, database_url, sqlite_path
 

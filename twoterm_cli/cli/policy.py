@@ -33,14 +33,14 @@ def train(
     The same command writes a byte-identical checkpoint. Example:
     twoterm policy train --workcell frontier_bench --demos 200 --out bc.npz
     """
-    from ..training import TrainConfig, TrainingError, train_policy
+    from ..running.training import TrainConfig, TrainingError, train_policy
 
     try:
         widths = tuple(int(w) for w in hidden.split(","))
     except ValueError:
         raise TrainingError(f"--hidden must be comma-separated integers, got {hidden!r}") from None
     if workers is None:
-        from ..executor import default_workers
+        from ..running.executor import default_workers
 
         workers = min(default_workers(), 64)
     if not 1 <= workers <= 64:
@@ -77,7 +77,7 @@ def show(
 ) -> None:
     """Validate a BC checkpoint and print its record: architecture, training, demos, content hash."""
     from ..policies.bc import load_checkpoint, shipped_checkpoint
-    from ..training import train_command
+    from ..running.training import train_command
 
     c = load_checkpoint(shipped_checkpoint() if path == "bc" else path)
     m = c.meta

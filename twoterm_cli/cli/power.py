@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 import typer
 
 from ..errors import InputError
-from ..stats import EXACT_SCAN_MAX, SAMPLE_SIZE_CAP, mcnemar_power, sample_size
+from ..results.stats import EXACT_SCAN_MAX, SAMPLE_SIZE_CAP, mcnemar_power, sample_size
 from .common import DbOption, app_db, handles_errors, say
 
 
@@ -22,7 +22,7 @@ def _pilot(db: str | None, arms: str, outcome: str, allowance: float):
     """Return the pilot of ``--arms A,B`` read from the database (imported here: the plain planner needs no database)."""
     if not math.isfinite(allowance) or allowance < 0:
         raise InputError(f"--allowance must be a finite number >= 0 mm, got {allowance:g}")
-    from ..report.pilot import read_pilot, split_arms
+    from ..results.report.pilot import read_pilot, split_arms
     from ..store import open_store
 
     store = open_store(app_db(db), readonly=True)

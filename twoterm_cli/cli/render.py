@@ -65,7 +65,7 @@ def render(
     if where is not None:
         _gallery(store, arm, where, out, limit, allowance, camera, width, height, app_quiet(quiet), db)
         return
-    from ..video import render_video
+    from ..results.video import render_video
 
     res = render_video(store, arm, seed, out, side_by_side, strip, width, height, allowance / 1000.0, camera=camera)
     say(f"wrote {res.out} ({res.frames} frames, {res.size[0]}x{res.size[1]})" + (f" and {res.strip}" if res.strip else ""))
@@ -77,7 +77,7 @@ def render(
 def _gallery(store, arm, where, out, limit, allowance, camera, width, height, quiet, db) -> None:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from ..video.gallery import Where, render_gallery
+    from ..results.video.gallery import Where, render_gallery
 
     question = Where.parse(where)  # before anything is rendered: a bad question is the user's to fix first
     bar = Progress(TextColumn("[bold]episodes"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),

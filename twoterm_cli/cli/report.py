@@ -27,11 +27,11 @@ def report(
 ) -> None:
     """Print the paper's tables from the database; --out DIR also writes DIR/index.html, Markdown, CSV, LaTeX and figures."""
     # Imported here, not at the top: the CLI imports this module for --help (docs/architecture.md).
-    from ..report import build_report, load_arms
-    from ..report.claims import claims_report
-    from ..report.drill import episode_drill
-    from ..report.files import ArmSelection, prepare_dir, write_report
-    from ..report.provenance import report_provenance
+    from ..results.report import build_report, load_arms
+    from ..results.report.claims import claims_report
+    from ..results.report.drill import episode_drill
+    from ..results.report.files import ArmSelection, prepare_dir, write_report
+    from ..results.report.provenance import report_provenance
     from ..store import open_store
     from ..store.engine import StoreError, database_url, sqlite_path
 

@@ -36,12 +36,12 @@ def study(protocol: Annotated[str, typer.Argument(metavar="PROTOCOL", help="A pr
     finished and the same command resumes.
     """
     # Imported here, not at the top: the CLI imports this module for --help (docs/architecture.md).
-    from .. import experiments as ex
-    from ..report import build_report, load_arms
-    from ..report.claims import claims_report
-    from ..report.drill import episode_drill
-    from ..report.files import prepare_dir, write_report
-    from ..report.provenance import report_provenance
+    from ..running import experiments as ex
+    from ..results.report import build_report, load_arms
+    from ..results.report.claims import claims_report
+    from ..results.report.drill import episode_drill
+    from ..results.report.files import prepare_dir, write_report
+    from ..results.report.provenance import report_provenance
     from ..store import open_store
 
     proto = ex.load_protocol(protocol)

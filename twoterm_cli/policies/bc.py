@@ -1,6 +1,6 @@
 """A frozen behaviour-cloning policy: an MLP on low-dimensional observations, run in pure numpy.
 
-The network was trained (with torch, :mod:`twoterm_cli.training`) to imitate
+The network was trained (with torch, :mod:`twoterm_cli.running.training`) to imitate
 the scripted policy; at run time only numpy is needed. Its inputs are what a
 camera-free learned policy could observe (:data:`FEATURES`): end-effector
 pose, gripper fingers, payload pose and the place target, read from

@@ -15,7 +15,7 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:
-    from ..records import EpisodeRecord
+    from ..rollout.records import EpisodeRecord
     from .engine import ForeignDatabase, SchemaOutdated, SchemaUnknown, StoreError, database_url, open_engine
     from .models import Arm, Base, Episode, PredicateActivation, Run, Step, StepClearance
     from .store import Store, open_store
@@ -27,7 +27,7 @@ def __getattr__(name: str):
     elif name in ("Arm", "Base", "Episode", "PredicateActivation", "Run", "Step", "StepClearance"):
         from . import models as module
     elif name == "EpisodeRecord":
-        from .. import records as module
+        from ..rollout import records as module
     elif name in ("Store", "open_store"):
         from . import store as module
     else:

@@ -24,7 +24,7 @@ from .provenance import Provenance
 from .provenance import collect as collect_provenance
 from .provenance import stored as stored_provenance
 from .provenance import to_columns as provenance_columns
-from ..records import EpisodeRecord
+from ..rollout.records import EpisodeRecord
 
 
 class WorkcellNameClash(StoreError):

@@ -16,7 +16,7 @@ from typing import Iterator
 import numpy as np
 
 from ..errors import SimulationFailure
-from ..geometry import MujocoGeometry
+from ..providers.geometry import MujocoGeometry
 from .payloads import half_extent_range
 from .spec import WorkcellSpec
 
@@ -154,7 +154,7 @@ class Workcell:
         MjData, the lean controller's state and two counters. robosuite's own
         ``env.step`` also updates its controllers, interpolators and
         observable buffers, which are not captured, so that backend branches
-        by fork instead (:mod:`twoterm_cli.sharing`).
+        by fork instead (:mod:`twoterm_cli.rollout.sharing`).
         """
         return self.lean is not None and self._geometry is not None
 
@@ -168,7 +168,7 @@ class Workcell:
         geometry read), the lean controller's goal and gripper state,
         robosuite's step counters, this workcell's step count, and the
         geometry's scratch poses. Levels nest (a branch of a branch); the
-        policy's state is the caller's to save (:mod:`twoterm_cli.sharing` does).
+        policy's state is the caller's to save (:mod:`twoterm_cli.rollout.sharing` does).
         """
         import mujoco
 

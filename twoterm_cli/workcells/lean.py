@@ -37,7 +37,7 @@ import numba
 import mujoco
 import numpy as np
 
-from .. import mjc
+from ..providers import mjc
 
 #: Nullspace joint stiffness (robosuite's ``nullspace_torques`` default), 1/s^2.
 NULLSPACE_KP = 10.0
@@ -249,7 +249,7 @@ if mjc.AVAILABLE:
                   sites, tau):
         """Run substeps ``first`` to ``last`` - 1 of a control step: LeanStepper.step's loop, compiled.
 
-        The same MuJoCo calls (twoterm_cli/mjc.py) and the same compiled
+        The same MuJoCo calls (twoterm_cli/providers/mjc.py) and the same compiled
         control law in the same order, without a round trip through Python
         per substep. ``m``, ``d`` are the addresses of the model and data; the
         arrays are views of the data's own buffers, read after each call.

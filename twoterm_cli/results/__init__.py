@@ -1,0 +1,1 @@
+"""Results (layer 8): statistics, reports and tables, videos, one stored episode's view."""

@@ -1,0 +1,1 @@
+"""The rollout loop (layer 5): the per-episode record, the step loop, counterfactual prefix sharing."""
