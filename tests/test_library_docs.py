@@ -55,6 +55,8 @@ def test_every_planner_argument_is_shown():
 
     text = DOC.read_text()
     for fn in (commands.frontier, commands.fallback, commands.noise, commands.occupancy):
-        for name in list(inspect.signature(fn).parameters)[1:]:  # after settings
+        params = list(inspect.signature(fn).parameters.values())[1:]  # after settings
+        # **legacy (the older alpha=, barrier_iterations=, ... keywords) is not an argument to show: fallback_opts is.
+        for name in [p.name for p in params if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)]:
             assert f"{name}=" in text, f"docs/library.md never passes {fn.__name__}({name}=...)"
     assert 'experiments.frontier(\n    settings, predicate="composite"' in text and "floors_m=[None," in text

@@ -90,6 +90,8 @@ def test_study_killed_at_random_moments_resumes_to_the_uninterrupted_result(tmp_
     plan = ["parent", "worker", "parent", "worker", "report"]
     kills = []
     for what in plan:
+        if what != "report" and _count(db) >= total:
+            continue  # every episode is stored: nothing left to cut but the report
         p = _study(tmp_path, db, out)
         before = _count(db)
         target = before + int(rng.integers(1, 4))
@@ -115,8 +117,6 @@ def test_study_killed_at_random_moments_resumes_to_the_uninterrupted_result(tmp_
         # Workers die with the parent; a killed worker stops the run with one line.
         if p.returncode not in (-signal.SIGKILL,):
             assert len([x for x in err.splitlines() if x.strip()]) <= 1, err
-        if what != "report" and _count(db) >= total:
-            break
     # Resume until done (a killed worker's run, or a kill after the last episode, leaves the rest to this).
     for _ in range(3):
         p = _study(tmp_path, db, out)
@@ -124,7 +124,9 @@ def test_study_killed_at_random_moments_resumes_to_the_uninterrupted_result(tmp_
         if p.returncode == 0:
             break
     assert p.returncode == 0, err
-    assert sum(1 for k in kills if k[3]) >= 4, kills
+    # How many episodes land before a kill is the machine's timing: on idle cores the run can store every
+    # episode by the second or third kill. At least three kills hit, the report's among them.
+    assert sum(1 for k in kills if k[3]) >= 3 and kills[-1][0] == "report" and kills[-1][3], kills
 
     a, b = _dump(tmp_path / "ref.db"), _dump(db)
     assert len(a) == total and sorted(a) == sorted(b)  # no (arm, seed) missing or twice
