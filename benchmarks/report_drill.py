@@ -1,4 +1,4 @@
-"""How long the report's episode tables (report/drill.py) take to build and how large they make index.html.
+"""How long the report's episode tables (results/report/drill.py) take to build and how large they make index.html.
 
     python benchmarks/report_drill.py DB [--episodes 192] [--cap 20] [--allowance 20]
 

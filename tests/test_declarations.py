@@ -6,6 +6,7 @@ stored identity, or every stored episode would stop being reused.
 """
 
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -207,3 +208,36 @@ def test_study_files_set_declared_parameters_by_their_keys_and_aliases():
         with pytest.raises(ProtocolError) as exc:
             plan_study(parse_protocol(tomllib.loads(_study(extra)), "t.toml"), s)
         assert needle in str(exc.value) and "\n" not in str(exc.value), str(exc.value)
+
+
+def test_two_different_values_for_one_parameter_are_refused_naming_both():
+    with pytest.raises(InputError, match=r"--fallback-param alpha and --alpha both set barrier_projection.alpha, to 0.25 and 0.3"):
+        registry.resolve_params(["barrier_projection"], [registry.Given("--fallback-param alpha", "alpha", "0.25", True),
+                                                         registry.Given("--alpha", "barrier_projection.alpha", 0.3)])
+    # The same value twice is one value.
+    assert registry.resolve_params(["barrier_projection"], {"alpha": 0.3, "barrier_projection.alpha": 0.3}) == \
+        {"barrier_projection": {"alpha": 0.3}}
+    # An unknown fallback prefix names where it was given.
+    with pytest.raises(UnknownName, match=r"^fallback_params.nosuch.alpha: unknown fallback 'nosuch'"):
+        registry.resolve_params(["barrier_projection"], registry.given({"nosuch": {"alpha": 1}}, "fallback_params."))
+    r = CliRunner().invoke(app, ["fallback", "--fallback-param", "alpha=0.25", "--alpha", "0.3", "-n", "1", "--db", "/nonexistent/x.db"])
+    lines = [x for x in r.output.splitlines() if x.strip()]
+    assert r.exit_code == 2 and len(lines) == 1 and "both set barrier_projection.alpha" in lines[0], r.output
+
+
+def test_a_workcells_problems_inside_a_study_keep_their_experiment_and_file(tmp_path):
+    import tomllib
+
+    from twoterm_cli.running.experiments.study import ProtocolError, parse_protocol, plan_study
+
+    bad = tmp_path / "wc.toml"
+    bad.write_text((Path(__file__).parents[1] / "workcells" / "frontier_bench.toml").read_text()
+                   .replace("separation_mm = 50", "separation_mm = -5").replace("height_mm = 196", "height_mm = -9"))
+    text = _study("", "frontier").replace('workcells = ["frontier_bench"]', f'workcells = ["{bad}"]')
+    with pytest.raises(ProtocolError) as e:
+        plan_study(parse_protocol(tomllib.loads(text), "p.toml"), Settings(workcells=("frontier_bench",), episodes=1, workers=1))
+    from twoterm_cli.cli.common import problem_lines
+
+    lines = problem_lines(str(e.value))
+    assert len(lines) >= 2, lines
+    assert all(x.startswith(f"p.toml: experiment 'x' (frontier): {bad}") for x in lines), lines

@@ -1,4 +1,4 @@
-"""The report's per-arm episode tables (report/drill.py): numbers against sqlite3, links to embedded traces, the cap."""
+"""The report's per-arm episode tables (results/report/drill.py): numbers against sqlite3, links to embedded traces, the cap."""
 
 import re
 import sqlite3

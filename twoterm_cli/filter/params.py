@@ -128,11 +128,15 @@ class Param:
             return words if value else f"no {words}"
         if value is None:
             return f"{self.name} none"
-        return f"{self.name} {value:g}"
+        # 12 significant digits: two arms whose values differ beyond :g's six must not share a label.
+        return f"{self.name} {value:.12g}"
 
     def describe(self) -> str:
         """Return the help line: help, valid values and default."""
-        default = "none" if self.default is None else str(self.default).lower() if self.kind is bool else f"{self.default:g}"
+        if self.default is MISSING:
+            default = "required"
+        else:
+            default = "none" if self.default is None else str(self.default).lower() if self.kind is bool else f"{self.default:g}"
         return f"{self.help}{'; ' if self.help else ''}{self.what()}, default {default}"
 
 

@@ -238,9 +238,13 @@ def resolve_params(fallbacks: Iterable[str], values: dict | Iterable[Given] | No
     """
     fbs = list(fallbacks)
     out: dict[str, dict] = {f: {} for f in fbs}
+    first: dict[tuple[str, str], Given] = {}  # who set each (fallback, parameter) first: two different values are refused
     for g in given(values):
         fb_name, _, pname = g.key.rpartition(".")
-        entries = [fallback(fb_name)] if fb_name else list(FALLBACKS.values())
+        try:
+            entries = [fallback(fb_name)] if fb_name else list(FALLBACKS.values())
+        except UnknownName as exc:
+            raise UnknownName(f"{g.where}: {exc}") from None
         owners = [e for e in entries if pname in e.parameters()]
         if not owners:
             known = sorted({n for e in entries for n in e.parameters()})
@@ -254,6 +258,10 @@ def resolve_params(fallbacks: Iterable[str], values: dict | Iterable[Given] | No
             except ValueError as exc:
                 raise InputError(f"{g.where}: {exc}") from None
             if e.name in out:
+                if pname in out[e.name] and out[e.name][pname] != v:
+                    raise InputError(f"{first[(e.name, pname)].where} and {g.where} both set {e.name}.{pname}, to "
+                                     f"{out[e.name][pname]!r} and {v!r}: give one")
+                first.setdefault((e.name, pname), g)
                 out[e.name][pname] = v
             elif not any(o.name in out for o in owners) and v != p.default:
                 names = " or ".join(o.name for o in owners)

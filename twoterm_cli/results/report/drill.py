@@ -118,8 +118,8 @@ class EpisodeDrill:
         if not self.arms:
             return ""
         parts = ['<section id="episodes"><h2>Episodes behind the tables</h2>',
-                 "<p>Every arm's episodes, one row each, over all its stored episodes (the tables above use the seeds "
-                 "the arms of a table share, so their rates can differ). <b>Hazard</b>: the tightest simultaneous "
+                 "<p>Every arm's episodes, one row each, over all its stored episodes (each comparison in the tables "
+                 "above uses the seeds its two arms share, so their rates can differ). <b>Hazard</b>: the tightest simultaneous "
                  "clearance (the larger of a pair's two terminal clearances, smallest over steps and pairs) within the "
                  "allowance. <b>vs reference</b>: where the episode's hazard or success differs from the arm the "
                  "tables compare it with (the unfiltered arm of its workcell and policy) on the same seed: these are "

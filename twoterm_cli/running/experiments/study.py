@@ -299,7 +299,15 @@ def plan_study(protocol: Protocol, base: Settings, episodes: int | None = None) 
         try:
             plans.append((e, _plan_one(e, s)))
         except TwotermError as exc:
-            problems.append(f"experiment {e.name!r} ({e.kind}): {exc}")
+            # A workcell file's own list of problems ("wc.toml: 2 problems:" and "  - ..." lines) is flattened:
+            # each problem keeps its experiment and its file, so the CLI's one line per problem names both.
+            first, _, rest = str(exc).partition("\n")
+            items = rest.split("\n") if rest else []
+            source, sep, count = first.rpartition(": ")
+            if sep and count.endswith(" problems:") and items and all(x.startswith("  - ") for x in items):
+                problems += [f"experiment {e.name!r} ({e.kind}): {source}: {x[4:]}" for x in items]
+            else:
+                problems.append(f"experiment {e.name!r} ({e.kind}): {' '.join(str(exc).split(chr(10)))}")
     if problems:
         head = f"{protocol.source}: " + ("" if len(problems) == 1 else f"{len(problems)} problems:\n  - ")
         raise ProtocolError(head + "\n  - ".join(problems))
