@@ -18,6 +18,8 @@ protocol uses resolves.
 
 from __future__ import annotations
 
+import functools
+
 from .base import PolicyError
 
 #: (training workcell, checkpoint file in twoterm_cli/policies/checkpoints/). Commands and seeds: docs/policies.md.
@@ -53,7 +55,9 @@ def is_libero_row(workcell: str) -> bool:
     return workcell.startswith("libero_")
 
 
+@functools.lru_cache(maxsize=2)
 def _tasks(libero: bool) -> dict[tuple, tuple[str, str]]:
+    # Cached: a report labels every row and arm, and each call would load all the shipped workcells again.
     from ..workcells.spec import load
 
     # A home-built workcell is matched against the home-built rows only, so `--policy bc` there never reads
