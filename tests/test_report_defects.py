@@ -98,7 +98,7 @@ def test_docs_numbers_are_the_committed_reports():
     text = (DOCS / "workcells.md").read_text()
     table = text[text.index("| workcell | policy | success | 20 mm hazard"):]
     rows = _md_rows(table[: table.index("\n\n")])[1:]
-    assert len(rows) >= 8  # the fixed benches moved (docs/workcells.md, "The fixed benches"): their rows wait for a regenerated report
+    assert len(rows) >= 8  # the fixed benches are in docs/workcells.md, "The fixed benches", not in this table
     for r in rows:
         assert (r[2], r[3]) == (reach[r[0]][6], reach[r[0]][7]), r[0]
     # docs/report.md's paper-protocol tables are the report's rows, in its order (no row left out between).
