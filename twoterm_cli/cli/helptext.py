@@ -25,6 +25,7 @@ from rich.markup import escape
 from typer.core import TyperGroup
 
 from ..errors import TwotermError
+from .coercion import defer_pydantic
 from .common import error_line
 
 
@@ -111,6 +112,7 @@ def tidy(cmd) -> None:
     if cmd.help and "[" in cmd.help:
         cmd.help = escape(cmd.help)
     for p in cmd.params:
+        defer_pydantic(p)  # cli/coercion.py: a light command imports no Pydantic
         if getattr(p, "help", None) and "[" in p.help:
             p.help = escape(p.help)
         if getattr(p, "is_flag", False) or getattr(p, "count", False):
@@ -130,6 +132,7 @@ def tidy(cmd) -> None:
             opt = _original(ctx)
             if opt is not None:
                 opt.metavar = ""
+                defer_pydantic(opt)
             return opt
 
         cmd.get_help_option = get_help_option
