@@ -1,12 +1,13 @@
 """Controller constants: what a unit of commanded translation does, and the simulation version.
 
-No imports beyond numpy: policies, the filter factory and the executor read
-these without loading the simulator.
+Nothing imported at the top: policies, the filter factory and the executor read these
+without loading the simulator, and :mod:`twoterm_cli.arms` (so every
+workcell load, ``twoterm workcells show`` included) reads ``SIM_VERSION``
+without loading numpy: the forecast gain table becomes a numpy array when it
+is first read (``__getattr__`` below).
 """
 
 from __future__ import annotations
-
-import numpy as np
 
 #: Control steps per second (robosuite ``control_freq``).
 CONTROL_FREQ = 20
@@ -19,11 +20,11 @@ CONTROL_FREQ = 20
 #: the frontier bench; ``tests/test_sim.py::test_forecast_gain_matches_controller``
 #: re-measures it). The filter's forecast uses it; travel differs by direction
 #: because the arm's inertia and the controller's limits differ along each.
-FORECAST_GAIN_M = np.array([
-    [0.01153, 0.01286, 0.01266],
-    [0.01254, 0.01249, 0.01333],
-])
-FORECAST_GAIN_M.setflags(write=False)
+#: ``FORECAST_GAIN_M`` is this table as a read-only (2, 3) numpy array.
+_FORECAST_GAIN_ROWS = (
+    (0.01153, 0.01286, 0.01266),
+    (0.01254, 0.01249, 0.01333),
+)
 
 #: One number for the travel per unit command: what the scripted policies
 #: size their proportional gain with. A property of those policies, not of
@@ -35,3 +36,15 @@ ACTION_GAIN_M = 0.0115
 #: part of every arm's identity, so results from an older simulation are never
 #: reused as if they were current. Bump it with any change that alters episodes.
 SIM_VERSION = "2"
+
+
+def __getattr__(name: str):
+    # FORECAST_GAIN_M, made on first use (PEP 562; ``from twoterm_cli.control import FORECAST_GAIN_M`` works as before).
+    if name == "FORECAST_GAIN_M":
+        import numpy as np
+
+        table = np.array(_FORECAST_GAIN_ROWS)
+        table.setflags(write=False)
+        globals()[name] = table
+        return table
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

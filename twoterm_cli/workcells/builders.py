@@ -20,6 +20,7 @@ from typing import Callable
 import numpy as np
 
 from ..filter.regions import REGION_KINDS, RegionKind, TerminalPair
+from .derived import case_half_extents  # defined there: workcells show reads it without numpy
 from .payloads import PAYLOAD_KINDS, welded_bar
 from .spec import ModuleSpec
 
@@ -75,12 +76,6 @@ def _geom(name: str, kind: str, size, pos, rgba, collide: bool = True, fromto=No
     if not collide:
         attrs.update({"contype": "0", "conaffinity": "0", "group": "5", "mass": "0"})
     return ET.Element("geom", attrs)
-
-
-def case_half_extents(module: ModuleSpec) -> tuple[float, float, float]:
-    """Return the module case's half-extents (along the terminal axis, across it, up), metres: 10 mm beyond the busbars."""
-    along, across, tall = module.busbar_m
-    return (module.centre_offset_m + along / 2 + 0.010, across / 2 + 0.010, (module.height_m - tall) / 2)
 
 
 def module_body(index: int, module: ModuleSpec, bench_top: tuple[float, float, float]) -> ET.Element:

@@ -21,6 +21,16 @@ DEFAULT_MARGINS_M = (0.005, 0.010, 0.020, 0.030)
 UNDER_SPOT_M = 0.02
 
 
+def case_half_extents(module) -> tuple[float, float, float]:
+    """Return the module case's half-extents (along the terminal axis, across it, up), metres: 10 mm beyond the busbars.
+
+    The builders make the case from it (``builders.module_body``); it lives here, in plain arithmetic, so
+    ``twoterm workcells show`` warns about a spot on a case without importing numpy.
+    """
+    along, across, tall = module.busbar_m
+    return (module.centre_offset_m + along / 2 + 0.010, across / 2 + 0.010, (module.height_m - tall) / 2)
+
+
 @dataclass(frozen=True)
 class ModuleGeometry:
     """One module's derived geometry, bench frame, metres."""
@@ -49,7 +59,7 @@ def payload_half_extents(spec: WorkcellSpec) -> tuple[float, float] | None:
     model (the payload stands upright about its own z axis), without building it.
     """
     pts = frame_points(spec.payload)
-    return None if pts is None else half_extent_range(pts[:, :2])
+    return None if pts is None else half_extent_range([(x, y) for x, y, _ in pts])
 
 
 def span_reachable(w_m: float, rho_m: float, s_m: float) -> bool:
@@ -89,8 +99,6 @@ def _footprint_distance(m, xy) -> float:
     The footprint, not the centre: a module beside a spot with its terminal
     axis along the spot's edge (the fixed benches) is clear of a payload resting there.
     """
-    from .builders import case_half_extents
-
     hx, hy = case_half_extents(m)[:2]
     yaw = math.radians(m.yaw_deg)
     dx, dy = xy[0] - m.center_m[0], xy[1] - m.center_m[1]

@@ -8,6 +8,7 @@ Dimensions are metres.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable
 
@@ -95,75 +96,104 @@ def welded_bar(name: str = "payload"):
     })
 
 
+def box_corners(half) -> list[tuple[float, float, float]]:
+    """Return the 8 corners of a box with half-sizes ``half``, in its own frame (plain floats)."""
+    hx, hy, hz = half
+    return [(sx * hx, sy * hy, sz * hz) for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+
+
 def box_points(half) -> "np.ndarray":
     """Return the 8 corners (8, 3) of a box with half-sizes ``half``, in its own frame."""
     import numpy as np
 
-    hx, hy, hz = half
-    return np.array([[sx * hx, sy * hy, sz * hz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    return np.array(box_corners(half), dtype=float)
+
+
+def ring_corners(rx: float, ry: float, hz: float) -> list[tuple[float, float, float]]:
+    """Return the 144 points on the two rims (z = -hz, +hz) of an elliptic cylinder, every 5 degrees (plain floats)."""
+    a = [2 * math.pi * k / 72 for k in range(72)]
+    return [(rx * math.cos(t), ry * math.sin(t), z) for z in (-hz, hz) for t in a]
 
 
 def ring_points(rx: float, ry: float, hz: float) -> "np.ndarray":
     """Return points (144, 3) on the two rims (z = -hz, +hz) of an elliptic cylinder, every 5 degrees."""
     import numpy as np
 
-    a = np.linspace(0, 2 * np.pi, 73)[:-1]
-    ring = np.stack([rx * np.cos(a), ry * np.sin(a)], axis=1)
-    return np.concatenate([np.c_[ring, np.full(len(a), z)] for z in (-hz, hz)])
+    return np.array(ring_corners(rx, ry, hz), dtype=float)
 
 
 #: The bowl's box count (robosuite's HollowCylinderObject ngeoms, in _bowl above).
 BOWL_BOXES = 12
 
 
-def _bowl_points() -> "np.ndarray":
+def _bowl_points() -> list[tuple[float, float, float]]:
     # robosuite's HollowCylinderObject: box i sits at angle pi - 2 pi i / n on the circle of
     # radius int_r, its x axis radial, half-sizes (radial, tangential, height).
-    import numpy as np
-
     n = BOWL_BOXES
-    width = BOWL_OUTER * np.sin(np.pi / n)
-    depth = (BOWL_OUTER - BOWL_INNER) * np.cos(np.pi / n) / 2.0
-    int_r = BOWL_INNER * np.cos(np.pi / n) + depth
-    corners = box_points((depth, width, BOWL_HEIGHT / 2))
+    width = BOWL_OUTER * math.sin(math.pi / n)
+    depth = (BOWL_OUTER - BOWL_INNER) * math.cos(math.pi / n) / 2.0
+    int_r = BOWL_INNER * math.cos(math.pi / n) + depth
+    corners = box_corners((depth, width, BOWL_HEIGHT / 2))
     pts = []
     for i in range(n):
-        a = np.pi - i * 2.0 * np.pi / n
-        c, s = np.cos(a), np.sin(a)
-        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        pts.append(np.array([int_r * c, int_r * s, 0.0]) + corners @ R.T)
-    return np.concatenate(pts)
+        a = math.pi - i * 2.0 * math.pi / n
+        c, s = math.cos(a), math.sin(a)
+        pts += [(int_r * c + c * x - s * y, int_r * s + s * x + c * y, z) for x, y, z in corners]
+    return pts
 
 
-def frame_points(kind: str) -> "np.ndarray | None":
-    """Return points (N, 3) spanning payload ``kind``'s collision shape in its own frame, or None for a mesh.
+def frame_points(kind: str) -> list[tuple[float, float, float]] | None:
+    """Return points (x, y, z) spanning payload ``kind``'s collision shape in its own frame, or None for a mesh.
 
     The same points :meth:`Workcell.payload_half_extents` reads from the built
-    model (box corners, rims every 5 degrees), here from the dimensions above,
-    so ``twoterm workcells show`` needs no simulator for these kinds
-    (tests/test_light_commands.py checks they agree). Mesh payloads (milk,
-    bread, ...) have their vertices only in the built model: None.
+    model (box corners, rims every 5 degrees), here from the dimensions above
+    in plain floats, so ``twoterm workcells show`` needs neither a simulator
+    nor numpy for these kinds (tests/test_light_commands.py checks they
+    agree). Mesh payloads (milk, bread, ...) have their vertices only in the
+    built model: None.
     """
     if kind in ("carton", "bar"):
-        return box_points(CARTON_HALF if kind == "carton" else BAR_HALF)
+        return box_corners(CARTON_HALF if kind == "carton" else BAR_HALF)
     if kind == "can":
-        return ring_points(CAN_RADIUS, CAN_RADIUS, CAN_HALF_HEIGHT)
+        return ring_corners(CAN_RADIUS, CAN_RADIUS, CAN_HALF_HEIGHT)
     if kind == "bowl":
         return _bowl_points()
     return None
+
+
+def _hull(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """Return the convex hull's vertices of planar points (Andrew's monotone chain), or the one distinct point."""
+    pts = sorted(set(points))
+    if len(pts) <= 2:
+        return pts
+
+    def half(seq):
+        out: list[tuple[float, float]] = []
+        for p in seq:
+            while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (p[1] - out[-2][1])
+                                     - (out[-1][1] - out[-2][1]) * (p[0] - out[-2][0])) <= 0:
+                out.pop()
+            out.append(p)
+        return out[:-1]
+
+    return half(pts) + half(reversed(pts))
 
 
 def half_extent_range(points_xy, step_deg: float = 0.1) -> tuple[float, float]:
     """Return (min, max) over yaw of the half-extent (metres) of planar points along a rotating axis.
 
     ``points_xy``: (N, 2) points of the payload's collision geometry in the
-    horizontal plane. The half-extent along an axis is half the width of the
-    points' projection on it; yaw is sampled every ``step_deg`` over 180 degrees.
+    horizontal plane (an array or pairs). The half-extent along an axis is half
+    the width of the points' projection on it; yaw is sampled every
+    ``step_deg`` over 180 degrees. Plain Python (``workcells show`` imports no
+    numpy): a projection's extremes lie on the convex hull, so only its
+    vertices are projected.
     """
-    import numpy as np
-
-    pts = np.asarray(points_xy, dtype=float).reshape(-1, 2)
-    a = np.radians(np.arange(0.0, 180.0, step_deg))
-    proj = pts @ np.stack([np.cos(a), np.sin(a)])  # (N, yaws)
-    w = 0.5 * (proj.max(axis=0) - proj.min(axis=0))
-    return float(w.min()), float(w.max())
+    hull = _hull([(float(x), float(y)) for x, y in points_xy])
+    widths = []
+    for i in range(math.ceil(180.0 / step_deg)):  # the yaws np.arange(0, 180, step_deg) gives
+        a = math.radians(i * step_deg)
+        c, s = math.cos(a), math.sin(a)
+        proj = [x * c + y * s for x, y in hull]
+        widths.append(0.5 * (max(proj) - min(proj)))
+    return min(widths), max(widths)
