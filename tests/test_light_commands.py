@@ -2,7 +2,10 @@
 
 Each check runs the commands through ``twoterm_cli.cli.main`` in a fresh
 interpreter and reads ``sys.modules`` afterwards; timings are for
-benchmarks/light_commands.py, not for a test.
+benchmarks/light_commands.py, not for a test. Beyond the heavy libraries,
+``--version``, ``--help``, ``workcells show`` and ``sql`` import neither numpy
+nor pydantic, and a command imports no other command's module (cli/lazy.py,
+cli/coercion.py).
 """
 
 import json
@@ -19,6 +22,9 @@ from twoterm_cli.cli import app
 #: Libraries that cost tenths of a second to seconds to import, or hundreds of MB.
 HEAVY = ("scipy", "statsmodels", "pandas", "matplotlib", "robosuite", "mujoco", "torch", "numba", "ray")
 DATABASE = ("sqlalchemy", "alembic")
+#: A tenth of a second between them, which --version, --help, workcells show and sql do without
+#: (numpy: the filter core and the simulation; pydantic: Typer's value conversion, cli/coercion.py).
+NUMERIC = ("numpy", "pydantic")
 
 _RUN = r"""
 import json, sys
@@ -34,18 +40,24 @@ for args in runs:
     except SystemExit as exc:
         codes.append(exc.code or 0)
 with open(report, "w") as f:
-    json.dump({"codes": codes, "modules": sorted({m.split(".")[0] for m in sys.modules})}, f)
+    json.dump({"codes": codes, "modules": sorted({m.split(".")[0] for m in sys.modules}),
+               "twoterm": sorted(m for m in sys.modules if m.startswith("twoterm_cli"))}, f)
 """
 
 
-def _run(tmp_path: Path, runs: list[list[str]], cwd: Path | None = None) -> tuple[set[str], str]:
-    """Run each command line in one fresh interpreter; return the top-level packages it imported and its output."""
+def _run(tmp_path: Path, runs: list[list[str]], cwd: Path | None = None, twoterm: bool = False):
+    """Run each command line in one fresh interpreter; return the top-level packages it imported and its output.
+
+    ``twoterm``: also return the twoterm_cli modules it imported.
+    """
     report = tmp_path / "modules.json"
     r = subprocess.run([sys.executable, "-c", _RUN, str(report), json.dumps(runs)], capture_output=True, text=True,
                        cwd=cwd or tmp_path, env={**__import__("os").environ, "COLUMNS": "100"}, timeout=300)
     assert r.returncode == 0 and report.exists(), r.stdout + r.stderr
     got = json.loads(report.read_text())
     assert got["codes"] == [0] * len(runs), (runs, got["codes"], r.stdout[-2000:], r.stderr[-2000:])
+    if twoterm:
+        return set(got["modules"]), r.stdout, set(got["twoterm"])
     return set(got["modules"]), r.stdout
 
 
@@ -67,7 +79,64 @@ def test_version_and_every_help_import_no_heavy_or_database_library(tmp_path):
     runs = [["--version"]] + [p + ["--help"] for p in paths]
     loaded, out = _run(tmp_path, runs)
     assert "twoterm 0.1.0" in out and "frontier" in out
-    assert not loaded & set(HEAVY + DATABASE), sorted(loaded & set(HEAVY + DATABASE))
+    assert not loaded & set(HEAVY + DATABASE + ("pydantic",)), sorted(loaded & set(HEAVY + DATABASE + ("pydantic",)))
+
+
+def _command_modules(mods: set[str]) -> set[str]:
+    return {m for m in mods if m.startswith("twoterm_cli.cli.")} - {f"twoterm_cli.cli.{m}" for m in ("common", "helptext", "lazy", "coercion")}
+
+
+def test_version_and_top_level_help_import_no_command_module_nor_numpy(tmp_path):
+    loaded, out, mods = _run(tmp_path, [["--version"], ["--help"]], twoterm=True)
+    assert "twoterm 0.1.0" in out and "workcells" in out and "Hazard reachability" in out
+    assert not loaded & set(HEAVY + DATABASE + NUMERIC), sorted(loaded & set(HEAVY + DATABASE + NUMERIC))
+    assert not _command_modules(mods) and "twoterm_cli.filter" not in mods, sorted(mods)
+
+
+def test_a_command_imports_only_its_own_module(tmp_path):
+    loaded, out, mods = _run(tmp_path, [["sql", "--help"], ["db", "--help"]], twoterm=True)
+    assert _command_modules(mods) == {"twoterm_cli.cli.sql", "twoterm_cli.cli.db"}, sorted(mods)
+    assert not loaded & set(HEAVY + DATABASE + NUMERIC), sorted(loaded & set(HEAVY + DATABASE + NUMERIC))
+
+
+def test_a_mistyped_command_is_suggested_without_loading_any(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "twoterm_cli", "frontir"], capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert r.returncode == 2 and "No such command 'frontir'. Did you mean 'frontier'?" in r.stderr, r.stderr
+
+
+def _render_help(group) -> str:
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with group.make_context("twoterm", [], resilient_parsing=True) as ctx, contextlib.redirect_stdout(buf):
+        group.format_help(ctx, ctx.make_formatter())
+    return buf.getvalue()
+
+
+def test_each_listed_line_is_the_first_paragraph_of_the_commands_own_help(monkeypatch):
+    import inspect
+
+    from twoterm_cli.cli import COMMANDS
+
+    root = typer.main.get_command(app)
+    assert list(root.commands) == [e.name for e in COMMANDS]
+    for e in COMMANDS:
+        cmd = root.commands[e.name]
+        assert cmd.name == e.name
+        assert inspect.cleandoc(cmd.help or "").split("\n\n")[0] == e.help, (e.name, "update COMMANDS in cli/__init__.py")
+
+
+@pytest.mark.parametrize("width", ["80", "100"])
+def test_top_level_help_is_the_same_with_the_commands_loaded(monkeypatch, width):
+    monkeypatch.setenv("COLUMNS", width)
+    monkeypatch.delenv("TERMINAL_WIDTH", raising=False)
+    lazy = typer.main.get_command(app)
+    listed = _render_help(lazy)
+    assert lazy.commands.loaded() == []  # listed from the table alone
+    loaded = typer.main.get_command(app)
+    assert len([loaded.commands[n] for n in loaded.commands]) == len(loaded.commands)
+    assert "reach" in listed and listed == _render_help(loaded)
 
 
 def test_workcells_list_show_and_init_import_no_heavy_library(tmp_path):
@@ -80,23 +149,79 @@ def test_workcells_list_show_and_init_import_no_heavy_library(tmp_path):
     assert not loaded & set(HEAVY + DATABASE), sorted(loaded & set(HEAVY + DATABASE))
 
 
+def test_workcells_show_imports_neither_numpy_nor_pydantic(tmp_path):
+    # The derived geometry (payload half-extents, span verdicts, layout warnings) is plain arithmetic.
+    names = ["frontier_bench", "reach_can_72_119", "reach_bar_50_196", "reach_bowl_50_196_beside", "multi_module"]
+    loaded, out, mods = _run(tmp_path, [["workcells", "show", n] for n in names] + [["workcells", "show", "frontier_bench", "--json"]],
+                             twoterm=True)
+    assert out.count("payload half-extent w") == len(names) and '"payload_half_extent_mm":[18.0,34.1]' in "".join(out.split())
+    assert not loaded & set(HEAVY + DATABASE + NUMERIC), sorted(loaded & set(HEAVY + DATABASE + NUMERIC))
+    assert _command_modules(mods) == {"twoterm_cli.cli.workcells"}, sorted(mods)
+
+
+def _adapter_value(annotation, value):
+    """Return what Typer's own (Pydantic) conversion makes of ``value``, or the exception it raises."""
+    from typer._coercion import build_runtime_param, resolve_type_descriptor
+    from typer.models import OptionInfo
+
+    try:
+        return build_runtime_param(resolve_type_descriptor(annotation, OptionInfo()))._coerce_value(value, param=None, ctx=None)
+    except Exception as exc:
+        return exc
+
+
+def test_values_converted_without_pydantic_are_what_pydantic_makes_of_them():
+    from twoterm_cli.cli.coercion import _ASK, plain_value
+    from twoterm_cli.cli.sql import Format
+    from typer.models import OptionInfo
+
+    texts = ["0", "12", "-3", "-0", "007", "1_0", " 1", "1 ", "+1", "1.5", ".5", "5.", "-0.25", "1e3", "inf", "nan",
+             "x", "", "0x10", "１２", "99999999999999999999", "tsv", "CSV", "json", "true", "no"]
+    cases = [(a, v) for a in (str, int, float, bool, Format) for v in texts]
+    cases += [(int, 3), (int, True), (float, 2.5), (float, 2), (bool, True), (bool, False), (str, b"x"), (Format, Format.csv)]
+    plain = 0
+    for annotation, value in cases:
+        got = plain_value(annotation, OptionInfo(), value)
+        if got is _ASK:
+            continue  # Typer's adapter converts it (or words the error), as without cli/coercion.py
+        plain += 1
+        want = _adapter_value(annotation, value)
+        assert not isinstance(want, Exception), (annotation, value, got, want)
+        assert type(got) is type(want) and repr(got) == repr(want), (annotation, value, got, want)
+    # The values a light command meets every time take the plain path.
+    assert plain_value(int, OptionInfo(), "12") == 12 and plain_value(float, OptionInfo(), "-0.25") == -0.25
+    assert plain_value(Format, OptionInfo(), "tsv") is Format.tsv and plain_value(str, OptionInfo(), "x") == "x"
+    assert plain_value(float, OptionInfo(min=0), "1") is _ASK  # a range: Typer's adapter checks it
+    assert plain > 40, plain
+
+
+def test_sql_tells_bad_values_as_typer_does(tmp_path):
+    # An unconvertible value goes to Typer's adapter: its message, word for word, and exit 2.
+    r = subprocess.run([sys.executable, "-m", "twoterm_cli", "sql", "--db", str(tmp_path / "x.db"), "--timeout", "1_0x", "SELECT 1"],
+                       capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert r.returncode == 2 and "Invalid value for '--timeout': Input should be a valid number" in r.stderr, r.stderr
+    r = subprocess.run([sys.executable, "-m", "twoterm_cli", "sql", "--db", str(tmp_path / "x.db"), "--format", "CSV", "SELECT 1"],
+                       capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert r.returncode == 2 and "'CSV' is not one of 'table', 'csv', 'tsv', 'json'" in r.stderr, r.stderr
+
+
 def test_sql_on_a_sqlite_file_imports_no_heavy_or_database_library(tmp_path):
     db = tmp_path / "small.db"
     shutil.copy(Path(__file__).parent / "fixtures" / "twoterm_rev0003.db", db)
     loaded, out = _run(tmp_path, [["sql", "--db", str(db), "SELECT count(*) AS n FROM steps"],
-                                  ["sql", "--db", str(db), "--format", "tsv", "SELECT seed, success FROM episodes"]])
+                                  ["sql", "--db", str(db), "--format", "tsv", "--timeout", "30", "SELECT seed, success FROM episodes"]])
     assert "n\n20\n" in out and "seed\tsuccess\n" in out
-    assert not loaded & set(HEAVY + DATABASE), sorted(loaded & set(HEAVY + DATABASE))
+    assert not loaded & set(HEAVY + DATABASE + NUMERIC), sorted(loaded & set(HEAVY + DATABASE + NUMERIC))
     # JSON reads the boolean columns from the ORM models: SQLAlchemy, still no Alembic.
     loaded, out = _run(tmp_path, [["sql", "--db", str(db), "--format", "json", "SELECT success FROM episodes"]])
     assert '"success": true' in out
-    assert not loaded & set(HEAVY + ("alembic",)), sorted(loaded & set(HEAVY + ("alembic",)))
+    assert not loaded & set(HEAVY + ("alembic", "pydantic")), sorted(loaded & set(HEAVY + ("alembic", "pydantic")))
 
 
 def test_power_imports_only_scipy(tmp_path):
     loaded, out = _run(tmp_path, [["power", "--p-discordant", "0.2", "--difference", "0.1"]])
     assert "matched episodes" in out
-    others = set(HEAVY + DATABASE) - {"scipy"}
+    others = set(HEAVY + DATABASE + ("pydantic",)) - {"scipy"}
     assert not loaded & others, sorted(loaded & others)
 
 
