@@ -9,9 +9,15 @@ a small database: the test fixture (one episode, 20 steps) migrated to this
 twoterm's schema in a temporary folder. ``--compare DIR`` also runs another
 checkout's source through PYTHONPATH (a copy of the code before a change:
 ``mkdir /tmp/before; git archive main | tar -x -C /tmp/before``), alternating
-with this one run by run, and prints the ratios.
+with this one run by run, and prints the ratios. The load average is printed
+before and after: on a loaded machine compare CPU times, not wall times.
 
-    python benchmarks/light_commands.py [--runs 7] [--compare DIR]
+The commands run as an installed twoterm does, reading its modules' cached
+bytecode (the warm-up run writes it, even where PYTHONDONTWRITEBYTECODE is
+set); ``--source`` compiles every module from source on every run instead
+(about 10 to 40 ms more per command).
+
+    python benchmarks/light_commands.py [--runs 7] [--compare DIR] [--source]
 """
 
 from __future__ import annotations
@@ -53,8 +59,11 @@ def _once(cmd: list[str], env: dict) -> tuple[float, float, float]:
     return wall, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024  # Linux reports KB
 
 
-def _env(source: Path | None) -> dict:
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+def _env(source: Path | None, bytecode: bool = True) -> dict:
+    drop = {"PYTHONPATH"} | ({"PYTHONDONTWRITEBYTECODE"} if bytecode else set())
+    env = {k: v for k, v in os.environ.items() if k not in drop}
+    if not bytecode:
+        env["PYTHONDONTWRITEBYTECODE"] = "1"
     env["COLUMNS"] = "100"
     if source is not None:
         env["PYTHONPATH"] = str(source)  # ahead of the editable install's finder
@@ -73,7 +82,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=7, help="timed runs per command (after one warm-up)")
     ap.add_argument("--compare", type=Path, metavar="DIR", help="another checkout whose twoterm_cli to time alongside")
+    ap.add_argument("--source", action="store_true", help="compile every module from source each run (no cached bytecode)")
     args = ap.parse_args()
+    bytecode = not args.source
     sources = {"this": None}
     if args.compare is not None:
         if not (args.compare / "twoterm_cli" / "__init__.py").exists():
@@ -84,8 +95,10 @@ def main() -> None:
         dbs = {}
         for name, src in sources.items():
             (Path(tmp) / name).mkdir()
-            dbs[name] = _small_db(Path(tmp) / name, _env(src))
-        floor = [_once([sys.executable, "-c", "pass"], _env(None)) for _ in range(args.runs)]
+            dbs[name] = _small_db(Path(tmp) / name, _env(src, bytecode))
+        floor = [_once([sys.executable, "-c", "pass"], _env(None, bytecode)) for _ in range(args.runs)]
+        print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} CPUs; "
+              f"{'cached bytecode' if bytecode else 'compiled from source each run'}")
         print(f"python -c pass: {statistics.median(w for w, _, _ in floor):.3f} s wall (the interpreter's own start)")
         head = f"{'command':32} {'wall s':>7} {'best s':>7} {'cpu s':>6} {'RSS MB':>7} {'target':>10}"
         if args.compare:
@@ -94,10 +107,10 @@ def main() -> None:
         for label, argv, target in COMMANDS:
             got = {name: [] for name in sources}
             for name, src in sources.items():
-                _once(base + [a.replace("{db}", str(dbs[name])) for a in argv], _env(src))  # warm-up
+                _once(base + [a.replace("{db}", str(dbs[name])) for a in argv], _env(src, bytecode))  # warm-up
             for _ in range(args.runs):
                 for name, src in sources.items():  # alternately, so both see the same load
-                    got[name].append(_once(base + [a.replace("{db}", str(dbs[name])) for a in argv], _env(src)))
+                    got[name].append(_once(base + [a.replace("{db}", str(dbs[name])) for a in argv], _env(src, bytecode)))
             med = {n: [statistics.median(r[i] for r in rs) for i in range(3)] for n, rs in got.items()}
             wall, cpu, rss = med["this"]
             best = min(w for w, _, _ in got["this"])
@@ -109,6 +122,7 @@ def main() -> None:
             print(line, flush=True)
     print(f"medians of {args.runs} runs (best: the fastest run); the targets name the median wall time on a warm, "
           "otherwise idle machine, and wall time grows with other load")
+    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} at the end")
 
 
 if __name__ == "__main__":
