@@ -91,5 +91,9 @@ def defer_pydantic(param: Any) -> None:
         return  # not Typer's, already converting, or a file (opened by Typer's own conversion)
     if not _PLAIN:
         _PLAIN.append(_runtime_class())
-    if _PLAIN[0] is not None:
+    if _PLAIN[0] is None:
+        return
+    try:
         param._runtime_param = _PLAIN[0](annotation=d.annotation, parameter_info=d.parameter_info, descriptor=d)
+    except TypeError:  # a Typer whose runtime parameter takes other fields: keep its own conversion
+        _PLAIN[0] = None
