@@ -249,3 +249,14 @@ def test_mesh_payloads_have_no_half_extent_without_the_model():
     from twoterm_cli.workcells.spec import load
 
     assert payload_half_extents(load("carried_bread")) is None
+
+
+def test_a_command_registered_on_the_app_instead_of_the_table_is_refused():
+    # It would be imported at start-up by every command: the table (COMMANDS) is the one place commands go.
+    from twoterm_cli.cli import RootGroup
+
+    t = typer.Typer(cls=RootGroup)
+    t.callback()(lambda: None)
+    t.command("extra")(lambda: None)
+    with pytest.raises(TypeError, match="commands extra are registered on the Typer app"):
+        typer.main.get_command(t)

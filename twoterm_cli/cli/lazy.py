@@ -110,8 +110,9 @@ class LazyGroup(TyperGroup):
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
-        if self.commands:
-            raise TypeError(f"{type(self).__name__}: register commands in its entries, not on the Typer app")
+        if self.commands:  # app.command(...) or app.add_typer(...) on a lazy group's app would load at start-up
+            raise TypeError(f"commands {', '.join(self.commands)} are registered on the Typer app: give each an Entry in "
+                            f"{type(self).__name__}.entries instead (COMMANDS in twoterm_cli/cli/__init__.py)")
         self.commands = LazyCommands(tuple(self.entries), self._load)
 
     def _load(self, entry: Entry):
