@@ -18,7 +18,6 @@ import typer
 from ..errors import InputError
 from ..filter import registry
 from .common import DbOption, QuietOption, app_db, app_quiet, error_line, handles_errors, out, rich_table, say
-from .progress import RichProgress
 
 # The experiments, the store and the report are imported inside the commands
 # (docs/architecture.md, "Light commands"): --help and every other command
@@ -238,6 +237,7 @@ def experiment_options(fn: Callable | None = None, *, exclude: tuple[str, ...] =
 def _execute(store, command: str, run, opts: ExperimentOptions):
     """Run ``run(progress)`` under a progress display; Ctrl-C or SIGTERM saves what finished and exits 130/143."""
     from ..running import experiments as ex
+    from .progress import RichProgress  # Rich's progress display: not needed by --help
 
     with _sigterm_as_interrupt() as seen:
         try:
