@@ -69,6 +69,7 @@ app = typer.Typer(
 )
 RootGroup.pretty_exceptions_short = app.pretty_exceptions_short
 
+
 def _version(value: bool) -> None:
     if value:
         typer.echo(f"twoterm {__version__}")

@@ -109,7 +109,7 @@ def box_points(half) -> "np.ndarray":
     return np.array(box_corners(half), dtype=float)
 
 
-def ring_corners(rx: float, ry: float, hz: float) -> list[tuple[float, float, float]]:
+def rim_points(rx: float, ry: float, hz: float) -> list[tuple[float, float, float]]:
     """Return the 144 points on the two rims (z = -hz, +hz) of an elliptic cylinder, every 5 degrees (plain floats)."""
     a = [2 * math.pi * k / 72 for k in range(72)]
     return [(rx * math.cos(t), ry * math.sin(t), z) for z in (-hz, hz) for t in a]
@@ -119,7 +119,7 @@ def ring_points(rx: float, ry: float, hz: float) -> "np.ndarray":
     """Return points (144, 3) on the two rims (z = -hz, +hz) of an elliptic cylinder, every 5 degrees."""
     import numpy as np
 
-    return np.array(ring_corners(rx, ry, hz), dtype=float)
+    return np.array(rim_points(rx, ry, hz), dtype=float)
 
 
 #: The bowl's box count (robosuite's HollowCylinderObject ngeoms, in _bowl above).
@@ -155,7 +155,7 @@ def frame_points(kind: str) -> list[tuple[float, float, float]] | None:
     if kind in ("carton", "bar"):
         return box_corners(CARTON_HALF if kind == "carton" else BAR_HALF)
     if kind == "can":
-        return ring_corners(CAN_RADIUS, CAN_RADIUS, CAN_HALF_HEIGHT)
+        return rim_points(CAN_RADIUS, CAN_RADIUS, CAN_HALF_HEIGHT)
     if kind == "bowl":
         return _bowl_points()
     return None
