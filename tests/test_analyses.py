@@ -185,6 +185,29 @@ def test_second_allowance_rescoring_and_the_report_has_every_analysis(frontier_d
     assert "rescored_50mm_frontier_bench_scripted" not in {t.key for t in build_report(load_arms(frontier_db), 0.050)}
 
 
+def test_rescoring_at_50_mm_counts_exactly_the_episodes_within_50_mm(tmp_path):
+    """At 50 mm an episode whose pair came within 45 mm is a hazard, one at 58 mm is not; 20 mm counts only 12 mm."""
+    from twoterm_cli.results.report import build_report
+    from twoterm_cli.results.stats import mcnemar_exact
+
+    store = open_store(tmp_path / "r50.db")
+    run = store.start_run("synthetic", [])
+    far = 0.058  # outside 50 mm (synthetic steps elsewhere are 60 mm or farther)
+    base = {s: (True, (HZ, SAFE, far)[s % 3]) for s in range(12)}  # 12 mm on 0, 3, 6, 9; 45 mm on 1, 4, 7, 10
+    conj = {s: (True, HZ if s == 0 else far) for s in range(12)}
+    _arm(store, run, ArmConfig(WC, "scripted"), base)
+    _arm(store, run, ArmConfig(WC, "scripted", "conjunctive", 0.02, None, "retreat"), conj, 1)
+    tables = {t.key: t for t in build_report(load_arms(store), 0.020)}
+    t20, t50 = tables["frontier_frontier_bench_scripted"], tables["rescored_50mm_frontier_bench_scripted"]
+    h20 = {v["predicate"]: v["hazard"] for v in t20.values}
+    h50 = {v["predicate"]: v["hazard"] for v in t50.values}
+    assert h20 == {"none": pytest.approx(4 / 12), "conjunctive": pytest.approx(1 / 12)}
+    assert h50 == {"none": pytest.approx(8 / 12), "conjunctive": pytest.approx(1 / 12)}
+    # The 50 mm comparison on the same seeds: unfiltered hazards at 0, 1, 3, 4, 6, 7, 9, 10; conjunctive at 0: b = 7, c = 0.
+    row = next(r for r in t50.rows if r[0] == "Conjunctive")
+    assert row[t50.columns.index("p hazard (b/c)")] == f"{mcnemar_exact(7, 0):.3f} (7/0)"
+
+
 @pytest.fixture
 def sweep_db(tmp_path):
     """Frontier bench: unfiltered, conjunctive 20, two-site 20, composite 20 with floors none/5/20, two-site 10."""
