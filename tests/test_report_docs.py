@@ -64,6 +64,31 @@ def test_every_figure_written_is_named_in_the_paragraph(store, tmp_path):
     assert "`DIR/index.html`" in para and "index.html" in {p.name for p in written}
 
 
+def test_the_analysis_figures_and_files_are_named_in_the_paragraph(tmp_path):
+    # A composite sweep (no floor, 5 mm, floor = margin) beside the conjunctive and two-site arms: the analyses' figure.
+    st = open_store(str(tmp_path / "sweep.db"))
+    run = st.start_run("synthetic", [])
+    arms = [ArmConfig("frontier_bench", "scripted"), ArmConfig("frontier_bench", "scripted", "conjunctive", 0.02, None, "retreat"),
+            ArmConfig("frontier_bench", "scripted", "two_site", 0.02, None, "retreat")]
+    arms += [ArmConfig("frontier_bench", "scripted", "composite", 0.02, f, "retreat") for f in (None, 0.005, 0.02)]
+    for k, c in enumerate(arms):
+        a = st.arm_id(c)
+        for seed in range(6):
+            st.record(run, a, synthetic_record(seed, steps=12, tightest=0.005 + 0.004 * ((seed + k) % 4),
+                                               success=(seed + k) % 3 != 0, interventions=0 if k == 0 else 2))
+    from twoterm_cli.results.report.provenance import report_provenance
+
+    loaded = load_arms(st)
+    written = write_report(tmp_path / "rep", build_report(loaded, 0.02), loaded, 0.02,
+                           provenance=report_provenance(st, [a.id for a in loaded]))
+    figures = {p.stem.removesuffix("_frontier_bench_scripted") for p in written if p.suffix == ".png"}
+    assert "composite_sweep_figure" in figures
+    para = _report_paragraph()
+    for family in figures:
+        assert f"`{family}_*`" in para, family
+    assert "provenance.json" in {p.name for p in written} and "`provenance.json`" in para
+
+
 def test_arm_data_repr_is_one_short_line(store):
     arms = load_arms(store)
     text = repr(arms[1])
