@@ -179,3 +179,43 @@ def test_close_camera_makes_the_busbars_wide():
         assert all(c >= 3 * o for (_, c), (_, o) in zip(widths["close"], widths["overview"])), widths
     finally:
         wc.close()
+
+
+def test_agentview_and_top_cameras_are_the_views_they_name():
+    import mujoco
+
+    from twoterm_cli.workcells.camera import WorkcellCamera, camera_view
+    from twoterm_cli.workcells.env import Workcell
+    from twoterm_cli.workcells.spec import load
+
+    wc = Workcell(load("frontier_bench"), camera=False, backend="lean")
+    try:
+        wc.reset(SEED, np.random.default_rng(SEED))
+        m, d = wc.sim.model._model, wc.sim.data._data
+        # agentview: the model's own fixed camera, the frame equal to MuJoCo rendering that camera by name.
+        cam = WorkcellCamera(wc, W, H, camera_view("agentview"))
+        try:
+            got = cam.frame()
+            assert cam.camera.type == mujoco.mjtCamera.mjCAMERA_FIXED
+            assert cam.camera.fixedcamid == mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "agentview")
+            ref = mujoco.Renderer(m, H, W)
+            try:
+                ref.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False  # as the camera renders
+                ref.update_scene(d, camera="agentview")
+                np.testing.assert_array_equal(got, ref.render())
+            finally:
+                ref.close()
+        finally:
+            cam.close()
+        # top: straight down on the modules' centroid at bench height, from above.
+        cam = WorkcellCamera(wc, W, H, camera_view("top"))
+        try:
+            frame = cam.frame()
+            centre = np.mean([d.xpos[b] for b in wc.env.module_bodies], axis=0)
+            assert cam.camera.elevation < -89 and cam.camera.lookat[:2] == pytest.approx(centre[:2])
+            assert cam.camera.lookat[2] == pytest.approx(wc.env.table_offset[2])
+            assert not np.array_equal(frame, got) and frame.std() > 1.0  # another view, and a real image
+        finally:
+            cam.close()
+    finally:
+        wc.close()
