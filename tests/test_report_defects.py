@@ -101,6 +101,12 @@ def test_docs_numbers_are_the_committed_reports():
     assert len(rows) >= 8  # the fixed benches are in docs/workcells.md, "The fixed benches", not in this table
     for r in rows:
         assert (r[2], r[3]) == (reach[r[0]][6], reach[r[0]][7]), r[0]
+    # The carried objects' 10 mm hazard is the carried table's unfiltered row (the paper's 10 mm allowance there).
+    carried = {r[1]: r for r in _md_rows((DOCS / "paper_report" / "carried.md").read_text())[1:] if r[3] == "No filter"}
+    assert len(carried) == 3 and set(carried) <= {r[0] for r in rows}
+    for r in rows:
+        if r[0] in carried:
+            assert (r[2], r[5]) == (carried[r[0]][4], carried[r[0]][5]), r[0]
     # docs/report.md's paper-protocol tables are the report's rows, in its order (no row left out between).
     doc = (DOCS / "report.md").read_text()
     occ = doc[doc.index("**Excess-region occupancy on the six fixed benches"):]
