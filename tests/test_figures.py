@@ -181,3 +181,26 @@ def test_a_second_workcell_brings_back_the_combined_figures(tmp_path, monkeypatc
     written = {p.name for p in write_report(tmp_path / "rep", build_report(arms, 0.02), arms, 0.02)}
     assert {"frontier.png", "frontier.pdf", "clearance_reach.png"} <= written
     assert "clearance_reach" in seen
+
+
+def test_occupancy_figure_draws_each_predicates_share_inside_its_axes():
+    from twoterm_cli.filter.registry import occupancy_predicates
+    from twoterm_cli.results.report.data import ArmData, EpisodeSummary
+    from twoterm_cli.results.report.figure import occupancy_figure
+
+    preds = occupancy_predicates()
+    margins = (0.02, 0.04)
+    ep = EpisodeSummary(True, 0.05, 50, 0)  # 50 steps an episode
+    # Two benches of 4 episodes (400 steps pooled); predicate i is active on 10 i + 5 k steps per bench at margin k.
+    arms = [ArmData(b, ArmConfig(w, "scripted"), {s: ep for s in range(4)},
+                    activations={(p, m): 10 * i + 5 * k for i, p in enumerate(preds) for k, m in enumerate(margins)})
+            for b, w in ((1, "fixed_bench_72"), (2, "fixed_bench_38"))]
+    fig = occupancy_figure(arms)
+    ax = fig.axes[0]
+    assert text_overlaps(fig) == [] and data_outside_axes(ax) == []
+    lines = {line.get_gid(): line for line in ax.get_lines() if line.get_gid()}
+    assert set(lines) == set(preds)
+    for i, p in enumerate(preds):
+        assert list(lines[p].get_xdata()) == [20.0, 40.0]
+        assert list(lines[p].get_ydata()) == pytest.approx([100 * 2 * (10 * i + 5 * k) / 400 for k in range(2)])
+    assert "(n = 8 episodes, 400 steps)" in ax.get_title() and ax.get_ylim()[0] == 0
