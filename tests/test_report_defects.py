@@ -116,3 +116,9 @@ def test_docs_numbers_are_the_committed_reports():
     full = _md_rows((DOCS / "paper_report" / "noise_frontier_bench_scripted.md").read_text())
     keep = [full[0].index(c) for c in noise[0]]
     assert noise == [[r[i] for i in keep] for r in full]
+    # "The fallback comparison at 192 episodes": its rows are the paper report's frontier-bench fallback rows, number for number.
+    fb = doc[doc.index("## The fallback comparison at 192 episodes"):]
+    fb = _md_rows(fb[fb.index("| Predicate"): fb.index("\n\n", fb.index("| Predicate"))])
+    report = _md_rows((DOCS / "paper_report" / "fallback_frontier_bench_scripted.md").read_text())
+    assert fb[0] == report[0] and len(fb) == 6
+    assert all(r in report for r in fb[1:]), [r for r in fb[1:] if r not in report]
