@@ -12,22 +12,30 @@ from .common import DbOption, app_db, handles_errors, out, rich_table
 
 @handles_errors
 def claims(
-    which: Annotated[str, typer.Argument(metavar="[paper|FILE.toml]", help="The built-in claims (paper) or a claims file.")] = "paper",
+    which: Annotated[str, typer.Argument(metavar="[paper|PROTOCOL|FILE.toml]", help="The built-in claims (paper), a built-in protocol's (paper-libero: the paper's claims on the LIBERO workcells) or a claims file.")] = "paper",
     db: DbOption = None,
     policy: Annotated[Optional[str], typer.Option("--policy", metavar="KIND", help="Only this policy group (scripted, bc, openvla); default: each group the database has.")] = None,
+    scenes: Annotated[Optional[str], typer.Option("--scenes", metavar="SOURCE", help="Read the claims on this scene source's workcells (libero: each workcell a claim names replaced by its LIBERO counterpart, from the claims file's [scenes.libero]); default: home-built, or the protocol's.")] = None,
 ) -> None:
     """Check each claim against the stored episodes: the paper's value, this database's with its 95% interval and test, a verdict.
 
     Verdicts: reproduced (the interval meets the paper's value and, for an effect the paper found significant,
     excludes no effect), same direction (the interval lies wholly on the paper's side of no effect but misses its
-    value), not reproduced, not run (an arm is missing). docs/report.md states the rule.
+    value), not reproduced, not run (an arm is missing, or a workcell has no counterpart in --scenes).
+    docs/report.md states the rule.
     """
     from ..results.report import load_arms
-    from ..results.report.claims import claims_tables, evaluate, load_claims, policies
+    from ..results.report.claims import builtin_claims, claims_tables, evaluate, load_claims, policies, protocol_claims
+    from ..running.experiments.study import builtin_protocols, load_protocol
     from ..store import open_store
     from ..store.engine import StoreError, database_url, sqlite_path
 
-    cs = load_claims(which)  # a bad file is refused before the database is opened
+    if which not in builtin_claims() and which in builtin_protocols():  # a protocol's claims, in its scenes
+        proto = load_protocol(which)
+        cs, scenes = protocol_claims(proto.claims, proto.claims_scenes, proto.source), scenes or proto.claims_scenes
+    else:
+        cs = load_claims(which)  # a bad file or scene is refused before the database is opened
+    cs.scene(scenes)  # a scene the claims do not map to is refused first, naming it
     db = app_db(db)
     path = sqlite_path(database_url(db))
     if path is not None and not path.exists():
@@ -38,5 +46,5 @@ def claims(
         raise StoreError("no finished episodes in the database; run a study first (twoterm study paper)")
     if policy is not None and policy not in groups:
         raise InputError(f"--policy {policy}: the database has no episodes of that policy group; it has {', '.join(groups)}")
-    for t in claims_tables(evaluate(cs, arms, policy), cs):
+    for t in claims_tables(evaluate(cs, arms, policy, scenes), cs, scenes):
         out.print(rich_table(t))

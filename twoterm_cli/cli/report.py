@@ -24,11 +24,12 @@ def report(
     arms_opt: Annotated[Optional[str], typer.Option("--arms", metavar="LIST", help="Figures show only these arms (and the unfiltered ones): arm ids or predicate/fallback names, comma-separated.")] = None,
     exclude: Annotated[Optional[str], typer.Option("--exclude", metavar="LIST", help="Figures leave out these arms: arm ids or predicate/fallback names (none: the unfiltered arm).")] = None,
     traces: Annotated[int, typer.Option("--traces", metavar="N", help="With --out: per arm, embed at most N clearance traces of its hazardous or discordant episodes in index.html's episode tables (0: the tables without traces).")] = 20,
+    scenes: Annotated[Optional[str], typer.Option("--scenes", metavar="SOURCE", help="With --out: read the report's claims table on this scene source's workcells (libero: a paper-libero database; twoterm claims --scenes); default: home-built.")] = None,
 ) -> None:
     """Print the paper's tables from the database; --out DIR also writes DIR/index.html, Markdown, CSV, LaTeX and figures."""
     # Imported here, not at the top: the CLI imports this module for --help (docs/architecture.md).
     from ..results.report import build_report, load_arms
-    from ..results.report.claims import claims_report
+    from ..results.report.claims import claims_report, load_claims
     from ..results.report.drill import episode_drill
     from ..results.report.files import ArmSelection, prepare_dir, write_report
     from ..results.report.provenance import report_provenance
@@ -37,6 +38,8 @@ def report(
 
     db = app_db(db)
     selection = ArmSelection.parse(arms_opt, exclude)
+    claims_set = load_claims("paper")
+    claims_set.scene(scenes)  # a scene the claims do not map to is refused first, naming it
     if allowance is not None and (not math.isfinite(allowance) or allowance < 0):
         raise InputError(f"--allowance must be a finite number >= 0 mm, got {allowance:g}")
     if traces < 0:
@@ -59,7 +62,7 @@ def report(
         say(f"note: {prov.warning()}", console=err)
     if out_dir is not None:
         written = write_report(out_dir, tables, arms, a_m, error_bars, selection, source=f"twoterm report --db {db or 'twoterm.db'}"
-                               + (f" --run {run}" if run is not None else ""), claims=claims_report(arms, "paper"), provenance=prov,
+                               + (f" --run {run}" if run is not None else ""), claims=claims_report(arms, claims_set, scenes), provenance=prov,
                                episodes=episode_drill(store, arms, a_m, None if allowance is None else a_m, traces))
         figures = [p.name for p in written if p.suffix == ".png"]
         say(f"wrote {len(tables)} tables and {len(figures)} figures to {out_dir}; open {out_dir / 'index.html'}")

@@ -38,13 +38,14 @@ def study(protocol: Annotated[str, typer.Argument(metavar="PROTOCOL", help="A pr
     # Imported here, not at the top: the CLI imports this module for --help (docs/architecture.md).
     from ..running import experiments as ex
     from ..results.report import build_report, load_arms
-    from ..results.report.claims import claims_report
+    from ..results.report.claims import claims_report, protocol_claims
     from ..results.report.drill import episode_drill
     from ..results.report.files import prepare_dir, write_report
     from ..results.report.provenance import report_provenance
     from ..store import open_store
 
     proto = ex.load_protocol(protocol)
+    claims_set = protocol_claims(proto.claims, proto.claims_scenes, proto.source)  # refused before anything runs
     plan = ex.plan_study(proto, opts.settings(), episodes)
     if dry_run:
         _print_plan(plan)
@@ -68,7 +69,8 @@ def study(protocol: Annotated[str, typer.Argument(metavar="PROTOCOL", help="A pr
     arms = load_arms(store, arm_ids=[i for i, _ in result.arms])
     allowance = proto.experiments[0].allowance_mm / 1000.0 if proto.experiments else 0.020
     tables = build_report(arms, allowance)
-    claims = claims_report(arms, "paper")  # the paper's findings checked, per policy group: the study's last word
+    # The paper's findings (the protocol's [claims], in its scenes) checked, per policy group: the study's last word.
+    claims = claims_report(arms, claims_set, proto.claims_scenes)
     for t in [*tables, *claims]:
         out.print(rich_table(t))
     write_report(out_dir, tables, arms, allowance, source=f"twoterm study {protocol} (run {result.run_id})", claims=claims,

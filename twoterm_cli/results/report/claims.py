@@ -18,7 +18,20 @@ a [low, high] range) and where in the paper it comes from. Statistics:
   found no direction and held (Wilson over interventions).
 
 An arm selector that names several workcells (a list, or ``condition``) pools
-them: a pair is a (workcell, seed). Verdicts (docs/report.md states the rule):
+them: a pair is a (workcell, seed).
+
+Scenes. The claims are read in one scene source: the home-built workcells by
+default, or another (``libero``) named by ``scenes`` (``twoterm claims paper
+--scenes libero``, a protocol's ``[claims] scenes``). A claims file maps each
+workcell its claims name to that scene's counterpart (``[scenes.libero]
+workcell = {frontier_bench = "libero_frontier_bench", ...}``) and says why a
+workcell has none (``none = {...}``): a claim naming one reads *not run* with
+that reason. A selector that names no workcell (a ``condition``, or none)
+takes only the arms of the scene source the claims are read in, so one
+database holding both studies never pools a home-built bench with a LIBERO
+one. The claims, their values and sources are the same in every scene.
+
+Verdicts (docs/report.md states the rule):
 
 - *not run*: an arm the claim names has no episodes here, or the statistic is
   undefined (no hazard episode, no intervention);
@@ -36,7 +49,7 @@ The verdict is a report, never a target.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -47,7 +60,7 @@ from ..stats import paired, wilson
 from .analyses import matched_hazard, pooled
 from .data import ArmData
 from ...workcells.spec import loads_toml, read_text
-from .tables import TableData, _condition, mm, one_reference
+from .tables import TableData, _condition, mm, one_reference, stored_spec
 
 STATISTICS = ("rate", "difference", "intervention_ratio", "contact_free_share", "no_direction_share")
 OUTCOMES = ("success", "hazard")
@@ -56,7 +69,12 @@ _PAIRED = ("difference", "intervention_ratio")
 _SELECTOR = {"workcell", "condition", "policy", "predicate", "margin_mm", "floor_mm", "fallback", "fallback_params",
              "noise", "noise_sigma_mm"}
 _CLAIM = {"id", "text", "source", "statistic", "outcome", "paper", "null", "effect", "allowance_mm", "arm", "reference"}
-_TOP = {"name", "description", "allowance_mm", "claim"}
+_TOP = {"name", "description", "allowance_mm", "claim", "scenes"}
+#: The scene sources a claims file can map its workcells to (a workcell file with a ``[libero]`` table is a
+#: LIBERO scene); the default, the home-built workcells, is the claims' own and needs no table.
+HOME = "home-built"
+SCENES = ("libero",)
+_SCENE = {"description", "workcell", "none"}
 BOOTSTRAP = 2000
 
 
@@ -79,10 +97,13 @@ class Selector:
     fallback_params: dict = field(default_factory=dict)
     noise: str = "none"
     noise_sigma_mm: float | None = None
+    scene: str | None = None  # with no workcell named: only the arms of this scene source (HOME or a SCENES name)
 
     def matches(self, a: ArmData) -> bool:
         c = a.config
         if self.workcells and c.workcell not in self.workcells:
+            return False
+        if not self.workcells and self.scene is not None and scene_of(c) != self.scene:
             return False
         if self.condition is not None and _condition(c) != self.condition:
             return False
@@ -109,6 +130,8 @@ class Selector:
     def describe(self) -> str:
         """Return the selector as a short label: "frontier_bench: conjunctive 20 mm, hold"."""
         where = ", ".join(self.workcells) or (f"{self.condition} benches" if self.condition else "every workcell")
+        if not self.workcells and self.scene not in (None, HOME):
+            where += f" ({self.scene})"
         what = self.predicate or "any predicate"
         if self.margin_mm is not None:
             what += f" {self.margin_mm if isinstance(self.margin_mm, str) else f'{self.margin_mm:g}'}"
@@ -144,13 +167,44 @@ class Claim:
 
 
 @dataclass(frozen=True)
+class Scene:
+    """A claims file's map from the workcells its claims name to one scene source's counterparts."""
+
+    name: str  # a SCENES name
+    description: str
+    workcell: dict[str, str]  # claim's workcell -> its counterpart in this scene
+    none: dict[str, str]  # claim's workcell -> why it has no counterpart here
+
+    def place(self, sel: Selector) -> Selector:
+        """Return ``sel`` in this scene: each named workcell replaced by its counterpart; raise _NotRun for one without."""
+        if not sel.workcells:
+            return replace(sel, scene=self.name)
+        for w in sel.workcells:
+            if w in self.none:
+                raise _NotRun(f"{w} has no {self.name} counterpart: {self.none[w]}")
+            if w not in self.workcell:
+                raise _NotRun(f"{w} has no {self.name} counterpart (not in the claims file's scenes.{self.name})")
+        return replace(sel, workcells=tuple(self.workcell[w] for w in sel.workcells), scene=self.name)
+
+
+@dataclass(frozen=True)
 class ClaimSet:
-    """A validated claims file: its name, description, where it came from, and its claims in order."""
+    """A validated claims file: its name, description, where it came from, its claims in order, and its scenes."""
 
     name: str
     description: str
     source: str
     claims: tuple[Claim, ...]
+    scenes: dict[str, Scene] = field(default_factory=dict)
+
+    def scene(self, name: str | None) -> Scene | None:
+        """Return the scene ``name`` (None for the home-built default); raise ClaimsError for one the file lacks."""
+        if name is None or name == HOME:
+            return None
+        if name not in self.scenes:
+            have = [HOME, *self.scenes]
+            raise ClaimsError(f"{self.source}: scenes.{name}: no such scene table{suggest(name, have)}; it has {', '.join(have)}")
+        return self.scenes[name]
 
 
 @dataclass(frozen=True)
@@ -163,6 +217,15 @@ class ClaimResult:
     value: float | None = None
     interval: tuple[float, float] | None = None
     test: str = ""  # the test and its counts, or why the claim was not run
+
+
+def scene_of(c) -> str:
+    """Return the scene source of an arm's workcell: 'libero' for a LIBERO task's scene, else HOME."""
+    return _source(stored_spec(c))
+
+
+def _source(spec) -> str:
+    return "libero" if spec is not None and spec.libero is not None else HOME
 
 
 def policy_kind(policy: str) -> str:
@@ -299,7 +362,61 @@ def parse_claims(data: dict, source: str) -> ClaimSet:
             fail(f"{where}.arm.margin_mm", "\"matched\" needs a reference whose hazard the margin matches")
         claims.append(Claim(c["id"], c["text"].strip(), c["source"].strip(), stat, outcome, paper,
                             None if null is None else float(null), float(a_mm) / 1000.0, arm, ref, effect))
-    return ClaimSet(str(data.get("name", Path(source).stem)), str(data.get("description", "")), source, tuple(claims))
+    scenes = _scenes(data["scenes"], fail) if "scenes" in data else {}
+    return ClaimSet(str(data.get("name", Path(source).stem)), str(data.get("description", "")), source, tuple(claims), scenes)
+
+
+def _builtin_spec(name: str):
+    """Return the built-in workcell ``name``'s spec, or None for a name that is not built in (a workcell file's)."""
+    from ...workcells.spec import builtin_names, load
+
+    return load(name) if name in builtin_names() else None
+
+
+def _scenes(data: Any, fail) -> dict[str, Scene]:
+    """Return a claims file's validated ``[scenes.NAME]`` tables.
+
+    A map between two built-in workcells is checked: the claim's side is home-built, the counterpart is of the
+    scene's source and of the same condition (a frontier bench for a frontier bench). A name that is not built in
+    (a workcell file's) is taken as written.
+    """
+    if not isinstance(data, dict) or not data:
+        fail("scenes", "must be a table of [scenes.NAME] tables")
+    out = {}
+    for name, t in data.items():
+        where = f"scenes.{name}"
+        if name not in SCENES:
+            fail(where, f"unknown scene source{suggest(name, SCENES)}; a claims file maps its workcells to: {', '.join(SCENES)} "
+                        f"(the {HOME} workcells are the claims' own)")
+        if not isinstance(t, dict):
+            fail(where, "must be a table")
+        for k in t:
+            if k not in _SCENE:
+                fail(f"{where}.{k}", f"unknown field{suggest(k, _SCENE)}")
+        if not isinstance(t.get("description", ""), str):
+            fail(f"{where}.description", f"must be a string, got {t['description']!r}")
+        maps = {}
+        for k in ("workcell", "none"):
+            m = t.get(k, {})
+            if not isinstance(m, dict):
+                fail(f"{where}.{k}", "must be a table of workcell names")
+            for w, v in m.items():
+                if not (isinstance(v, str) and v.strip()):
+                    fail(f"{where}.{k}.{w}", f"must be {'a workcell name' if k == 'workcell' else 'the reason, a non-empty string'}, got {v!r}")
+            maps[k] = dict(m)
+        for w in maps["none"]:
+            if w in maps["workcell"]:
+                fail(f"{where}.none.{w}", f"also mapped in {where}.workcell")
+        for w, v in maps["workcell"].items():
+            here, there = _builtin_spec(w), _builtin_spec(v)
+            if _source(here) != HOME:
+                fail(f"{where}.workcell.{w}", f"{w} is a LIBERO workcell: a claim names the {HOME} one")
+            if there is not None and _source(there) != name:
+                fail(f"{where}.workcell.{w}", f"{v} is not a {name} workcell")
+            if here is not None and there is not None and here.condition != there.condition:
+                fail(f"{where}.workcell.{w}", f"{w} is a {here.condition} workcell and {v} a {there.condition} one")
+        out[name] = Scene(name, t.get("description", "").strip(), maps["workcell"], maps["none"])
+    return out
 
 
 def builtin_claims() -> list[str]:
@@ -324,6 +441,17 @@ def load_claims(name_or_path: str) -> ClaimSet:
         raise ClaimsError(f"{source}: {exc}") from None
     # The parse workcell and study files go through: invalid TOML, and nesting too deep, are one line.
     return parse_claims(loads_toml(text, source, ClaimsError), source)
+
+
+def protocol_claims(file: str, scenes: str | None, protocol: str) -> ClaimSet:
+    """Return the claims a protocol ends with (its ``[claims] file``), checked to have its ``scenes`` table;
+    a problem is one ClaimsError line naming the protocol and the field."""
+    try:
+        cs = load_claims(file)
+        cs.scene(scenes)
+    except ClaimsError as exc:
+        raise ClaimsError(f"{protocol}: claims: {exc}") from None
+    return cs
 
 
 # -- evaluation -------------------------------------------------------------------------------------------------
@@ -479,8 +607,19 @@ def policies(arms: list[ArmData]) -> list[str]:
     return sorted(kinds, key=lambda k: (k != "scripted", k))
 
 
-def evaluate(claims: ClaimSet, arms: list[ArmData], policy: str | None = None) -> list[ClaimResult]:
-    """Return every claim evaluated for each policy group (or only ``policy``), claim by claim."""
+def placed(claim: Claim, scene: Scene | None) -> Claim:
+    """Return ``claim`` read in ``scene`` (None: the home-built workcells); raise _NotRun for a workcell with no counterpart."""
+    if scene is None:
+        put = lambda sel: sel if sel.workcells else replace(sel, scene=HOME)
+    else:
+        put = scene.place
+    return replace(claim, arm=put(claim.arm), reference=None if claim.reference is None else put(claim.reference))
+
+
+def evaluate(claims: ClaimSet, arms: list[ArmData], policy: str | None = None, scenes: str | None = None) -> list[ClaimResult]:
+    """Return every claim evaluated for each policy group (or only ``policy``), claim by claim, in the scene
+    source ``scenes`` (a name the claims file maps to; None: the home-built workcells)."""
+    scene = claims.scene(scenes)
     out = []
     arms = one_reference(arms)  # an occupancy-counting unfiltered arm duplicates the plain one: the same episodes
     for pol in ([policy] if policy else policies(arms)):
@@ -488,7 +627,7 @@ def evaluate(claims: ClaimSet, arms: list[ArmData], policy: str | None = None) -
             if c.arm.policy is not None and policy_kind(c.arm.policy) != pol:
                 continue
             try:
-                value, ci, test = _statistic(c, arms, pol)
+                value, ci, test = _statistic(placed(c, scene), arms, pol)
             except _NotRun as exc:
                 out.append(ClaimResult(c, pol, "not run", test=str(exc)))
                 continue
@@ -496,8 +635,9 @@ def evaluate(claims: ClaimSet, arms: list[ArmData], policy: str | None = None) -
     return out
 
 
-def claims_tables(results: list[ClaimResult], claims: ClaimSet) -> list[TableData]:
-    """Return one claims table per policy group."""
+def claims_tables(results: list[ClaimResult], claims: ClaimSet, scenes: str | None = None) -> list[TableData]:
+    """Return one claims table per policy group (``scenes``: the scene source ``results`` were evaluated in)."""
+    scene = claims.scene(scenes)
     by: dict[str, list[ClaimResult]] = {}
     for r in results:
         by.setdefault(r.policy, []).append(r)
@@ -514,7 +654,7 @@ def claims_tables(results: list[ClaimResult], claims: ClaimSet) -> list[TableDat
                          "allowance_mm": round(c.allowance_m * 1000, 6), "paper_lo": c.paper[0], "paper_hi": c.paper[1],
                          "value": r.value, "lo": r.interval[0] if r.interval else None,
                          "hi": r.interval[1] if r.interval else None, "null": c.null, "verdict": r.verdict, "test": r.test,
-                         "source": c.source})
+                         "source": c.source, **({} if scene is None else {"scenes": scene.name})})
         counts = {v: sum(r.verdict == v for r in rs) for v in VERDICTS}
         notes = [f"policy: {pol}", f"claims: {claims.source}; " + ", ".join(f"{n} {v}" for v, n in counts.items()),
                  "here: this database's value with its 95% interval (differences: arm minus reference on matched seeds, "
@@ -524,16 +664,25 @@ def claims_tables(results: list[ClaimResult], claims: ClaimSet) -> list[TableDat
                  "direction when it lies wholly on the paper's side of the null but misses its value; not run when an arm "
                  "is missing or the statistic is undefined; else not reproduced",
                  "the verdicts report; nothing in the simulation or the policies is tuned to move them"]
-        out.append(TableData(f"claims_{pol}", f"The paper's claims checked on this database ({pol} policies)",
+        if scene is not None:
+            used = dict.fromkeys(w for r in rs for sel in (r.claim.arm, r.claim.reference) if sel for w in sel.workcells)
+            notes[2:2] = [f"scenes: {scene.name} (the claims file's scenes.{scene.name}): each workcell a claim names is read "
+                          f"as its {scene.name} counterpart, a selector naming none (a condition) takes only {scene.name} "
+                          "arms; the paper's values and sources are unchanged",
+                          "counterparts: " + ", ".join(f"{w} -> {scene.workcell[w]}" for w in used if w in scene.workcell)
+                          + "".join(f"; {w}: none ({scene.none[w]})" for w in used if w in scene.none)]
+        what = f"{pol} policies" + ("" if scene is None else f", {scene.name} scenes")
+        out.append(TableData(f"claims_{pol}", f"The paper's claims checked on this database ({what})",
                              ["Claim", "Finding", "Paper", "Where", "Here [95% CI]", "Test", "Verdict"], rows, notes, vals, recs))
     return out
 
 
-def claims_report(arms: list[ArmData], claims: ClaimSet | str = "paper") -> list[TableData]:
-    """Return the claims tables of ``claims`` (a ClaimSet, or a built-in name or file) on ``arms``."""
+def claims_report(arms: list[ArmData], claims: ClaimSet | str = "paper", scenes: str | None = None) -> list[TableData]:
+    """Return the claims tables of ``claims`` (a ClaimSet, or a built-in name or file) on ``arms``, read in the
+    scene source ``scenes`` (None: the home-built workcells)."""
     cs = load_claims(claims) if isinstance(claims, str) else claims
-    return claims_tables(evaluate(cs, arms), cs)
+    return claims_tables(evaluate(cs, arms, scenes=scenes), cs, scenes)
 
 
-__all__ = ["Claim", "ClaimResult", "ClaimSet", "ClaimsError", "Selector", "STATISTICS", "VERDICTS", "builtin_claims",
-           "claims_report", "claims_tables", "evaluate", "load_claims", "parse_claims", "policy_kind", "verdict"]
+__all__ = ["Claim", "ClaimResult", "ClaimSet", "ClaimsError", "HOME", "SCENES", "Scene", "Selector", "STATISTICS", "VERDICTS", "builtin_claims",
+           "claims_report", "claims_tables", "evaluate", "load_claims", "parse_claims", "placed", "protocol_claims", "policy_kind", "scene_of", "verdict"]

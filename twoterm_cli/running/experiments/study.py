@@ -48,7 +48,10 @@ _FIELDS = {
 }
 _REQUIRED = {"reach": set(), "occupancy": {"margins_mm"}, "baselines": {"margins_mm"}, "frontier": {"predicate", "margins_mm"},
              "fallback": {"predicate", "fallbacks"}, "noise": {"predicate", "margin_mm"}}
-_TOP = {"name", "description", "allowance_mm", "episodes", "experiment"}
+_TOP = {"name", "description", "allowance_mm", "episodes", "experiment", "claims"}
+#: ``[claims]``: the claims the study ends with (``file``: a built-in claims name or a path; ``scenes``: the scene
+#: source the claims file maps its workcells to, e.g. ``libero``); default the built-in ``paper``, home-built.
+_CLAIMS = {"file", "scenes"}
 
 
 class ProtocolError(InputError):
@@ -77,6 +80,8 @@ class Protocol:
     description: str
     source: str
     experiments: tuple[Experiment, ...]
+    claims: str = "paper"  # the claims file the study ends with (built-in name or path)
+    claims_scenes: str | None = None  # its scene table the claims are read in (None: the home-built workcells)
 
 
 @dataclass
@@ -177,6 +182,16 @@ def parse_protocol(data: dict, source: str) -> Protocol:
     if not _number(default_allowance) or default_allowance < 0:
         p.add("allowance_mm", f"must be a number >= 0, got {_shown(default_allowance)}")
         default_allowance = 20.0
+    claims = data.get("claims", {})
+    if not isinstance(claims, dict):
+        p.add("claims", f"must be a table (file, scenes), got {_shown(claims)}")
+        claims = {}
+    for k in claims:
+        if k not in _CLAIMS:
+            p.add(f"claims.{k}", f"unknown field{suggest(k, _CLAIMS)}")
+    for k in _CLAIMS & set(claims):
+        if not (isinstance(claims[k], str) and claims[k]):
+            p.add(f"claims.{k}", f"must be a name, got {_shown(claims[k])}")
     raw = data.get("experiment")
     if not isinstance(raw, list) or not raw:
         p.add("experiment", "a protocol needs one or more [[experiment]] tables")
@@ -215,7 +230,8 @@ def parse_protocol(data: dict, source: str) -> Protocol:
             params=params, policy=e.get("policy"),
         ))
     p.raise_if_any()
-    return Protocol(str(data.get("name", Path(source).stem)), str(data.get("description", "")), source, tuple(experiments))
+    return Protocol(str(data.get("name", Path(source).stem)), str(data.get("description", "")), source, tuple(experiments),
+                    str(claims.get("file", "paper")), claims.get("scenes"))
 
 
 def builtin_protocols() -> list[str]:
