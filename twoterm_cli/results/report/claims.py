@@ -221,7 +221,9 @@ class ClaimResult:
 
 def scene_of(c) -> str:
     """Return the scene source of an arm's workcell: 'libero' for a LIBERO task's scene, else HOME."""
-    return _source(stored_spec(c))
+    if c.workcell_spec:  # the stored content has a "libero" table exactly for a LIBERO scene (WorkcellSpec.to_data)
+        return "libero" if c.workcell_spec.get("libero") is not None else HOME
+    return _source(stored_spec(c))  # an arm stored before its content was kept: the built-in of its name
 
 
 def _source(spec) -> str:
