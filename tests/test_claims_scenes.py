@@ -158,3 +158,21 @@ def test_paper_libero_ends_with_the_claims_in_the_libero_scenes(tmp_path, both):
     path.write_text('[claims]\nfile = "paper"\nscenes = "libro"\n[[experiment]]\nname = "r"\nkind = "reach"\nworkcells = ["frontier_bench"]\n')
     r = CliRunner().invoke(app, ["study", str(path), "--dry-run", "--no-estimate"])
     assert r.exit_code == 2 and f"{path}: claims: paper (built-in claims): scenes.libro: no such scene table" in r.output
+
+
+def test_the_map_is_the_substitution_paper_libero_makes():
+    # paper-libero replaces each experiment's workcells by their LIBERO twins: the claims' map is that same substitution
+    # (the carried objects' three for three as a set; the reach table keeps only the rows with a twin).
+    import tomllib
+
+    from twoterm_cli._resources import protocols_dir
+
+    scene = load_claims("paper").scenes["libero"]
+    exps = {n: {e["name"]: e["workcells"] for e in tomllib.loads((protocols_dir() / f"{n}.toml").read_text())["experiment"]}
+            for n in ("paper", "paper-libero")}
+    for name, home in exps["paper"].items():
+        libero = exps["paper-libero"][name]
+        if name == "carried_objects":
+            assert all(w in scene.none for w in home) and {load(w).condition for w in libero} == {"carried"} and len(libero) == 3
+        elif name != "reach":
+            assert [scene.workcell[w] for w in home] == libero, name
