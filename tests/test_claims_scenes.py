@@ -176,3 +176,29 @@ def test_the_map_is_the_substitution_paper_libero_makes():
             assert all(w in scene.none for w in home) and {load(w).condition for w in libero} == {"carried"} and len(libero) == 3
         elif name != "reach":
             assert [scene.workcell[w] for w in home] == libero, name
+
+
+@pytest.mark.parametrize("protocol", ["paper", "paper-libero"])
+def test_every_builtin_claim_finds_its_arms_in_the_protocols_plan(protocol):
+    # The arms each protocol plans, with made-up outcomes (every statistic defined): no claim reads "not run", so in
+    # the libero scenes every one of the 60 is evaluated on the libero_ arms, as on the home-built ones in paper.
+    import numpy as np
+
+    from twoterm_cli.results.report.claims import protocol_claims
+    from twoterm_cli.results.report.data import ArmData, EpisodeSummary
+    from twoterm_cli.running.experiments import Settings, plan_study
+
+    proto = load_protocol(protocol)
+    plan = plan_study(proto, Settings(workcells=("x",), workers=1), episodes=8)
+    arms = []
+    for i, c in enumerate(plan.arms):
+        rng = np.random.default_rng(i)
+        arms.append(ArmData(i + 1, c, {s: EpisodeSummary(bool(rng.random() < 0.6), float(rng.choice([0.005, 0.05])), 20,
+                                                         0 if c.predicate == "none" else int(rng.integers(1, 5)),
+                                                         tightest_contact_m=None if s % 2 else 0.004,
+                                                         no_direction=int(c.fallback == "barrier_projection"))
+                                       for s in plan.seeds[c.config_hash]}))
+    res = evaluate(protocol_claims(proto.claims, proto.claims_scenes, proto.source), arms, scenes=proto.claims_scenes)
+    assert len(res) == 60 and not [(r.claim.id, r.test) for r in res if r.verdict == "not run"]
+    libero = {a.config.workcell for a in arms if a.config.workcell.startswith("libero_")}
+    assert bool(libero) == (protocol == "paper-libero") and (not libero or len(libero) == len({a.config.workcell for a in arms}))
