@@ -79,7 +79,7 @@ def test_index_html_names_only_files_in_its_folder(params_db, tmp_path):
     arms = load_arms(params_db)
     out = tmp_path / "rep"
     write_report(out, build_report(arms, 0.020), arms, 0.020)
-    for folder in (out, DOCS / "paper_report", DOCS / "example_report"):
+    for folder in (out, DOCS / "paper_report", DOCS / "paper_report_bc"):
         html = (folder / "index.html").read_text()
         named = {n.strip() for m in re.finditer(r'<p class="files">files: ([^<]*)</p>', html) for n in m.group(1).split(",")}
         assert named, folder
@@ -122,3 +122,16 @@ def test_docs_numbers_are_the_committed_reports():
     report = _md_rows((DOCS / "paper_report" / "fallback_frontier_bench_scripted.md").read_text())
     assert fb[0] == report[0] and len(fb) == 6
     assert all(r in report for r in fb[1:]), [r for r in fb[1:] if r not in report]
+
+
+def test_a_real_run_shows_the_committed_full_report():
+    # docs/report.md's "A real run" embeds the paper report's frontier-bench table as the report writes it (n and
+    # paired-difference columns, no fallback rows), and every image docs/report.md shows is a committed file.
+    doc = (DOCS / "report.md").read_text()
+    real = doc[doc.index("## A real run"): doc.index("## The paper protocol at its own counts")]
+    shown = _md_rows(real[real.index("| Predicate"): real.index("\n\n", real.index("| Predicate"))])
+    assert shown == _md_rows((DOCS / "paper_report" / "frontier_frontier_bench_scripted.md").read_text())
+    assert "d success [95% CI]" in shown[0] and not {"hold", "sampled search"} & {r[3] for r in shown[1:]}
+    images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", doc)
+    assert images and all((DOCS / i).is_file() for i in images), [i for i in images if not (DOCS / i).is_file()]
+    assert "example_report" not in doc and not (DOCS / "example_report").exists()
