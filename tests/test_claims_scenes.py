@@ -202,3 +202,17 @@ def test_every_builtin_claim_finds_its_arms_in_the_protocols_plan(protocol):
     assert len(res) == 60 and not [(r.claim.id, r.test) for r in res if r.verdict == "not run"]
     libero = {a.config.workcell for a in arms if a.config.workcell.startswith("libero_")}
     assert bool(libero) == (protocol == "paper-libero") and (not libero or len(libero) == len({a.config.workcell for a in arms}))
+
+
+def test_report_reads_its_claims_in_the_scene_asked_for(tmp_path):
+    db = tmp_path / "small.db"  # two LIBERO arms: a small report
+    store = open_store(db)
+    run = store.start_run("synthetic", [])
+    _arm(store, run, _conj("libero_frontier_bench", "retreat"), {s: (s < 8, SAFE) for s in range(10)})
+    _arm(store, run, _conj("libero_frontier_bench", "hold"), {s: (s < 4, SAFE) for s in range(10)})
+    r = CliRunner().invoke(app, ["report", "--db", str(db), "--out", str(tmp_path / "rep"), "--scenes", "libero", "--traces", "0"])
+    assert r.exit_code == 0, r.output
+    md = (tmp_path / "rep" / "claims_scripted.md").read_text()
+    assert "libero scenes" in md and "-0.400 [" in md and "frontier_bench -> libero_frontier_bench" in md
+    r = CliRunner().invoke(app, ["report", "--db", str(db), "--out", str(tmp_path / "bad"), "--scenes", "nope"])
+    assert r.exit_code == 2 and "scenes.nope: no such scene table" in r.output and not (tmp_path / "bad").exists()
