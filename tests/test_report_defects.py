@@ -79,7 +79,7 @@ def test_index_html_names_only_files_in_its_folder(params_db, tmp_path):
     arms = load_arms(params_db)
     out = tmp_path / "rep"
     write_report(out, build_report(arms, 0.020), arms, 0.020)
-    for folder in (out, DOCS / "paper_report", DOCS / "example_report"):
+    for folder in (out, DOCS / "paper_report", DOCS / "paper_report_bc"):
         html = (folder / "index.html").read_text()
         named = {n.strip() for m in re.finditer(r'<p class="files">files: ([^<]*)</p>', html) for n in m.group(1).split(",")}
         assert named, folder
@@ -101,6 +101,12 @@ def test_docs_numbers_are_the_committed_reports():
     assert len(rows) >= 8  # the fixed benches are in docs/workcells.md, "The fixed benches", not in this table
     for r in rows:
         assert (r[2], r[3]) == (reach[r[0]][6], reach[r[0]][7]), r[0]
+    # The carried objects' 10 mm hazard is the carried table's unfiltered row (the paper's 10 mm allowance there).
+    carried = {r[1]: r for r in _md_rows((DOCS / "paper_report" / "carried.md").read_text())[1:] if r[3] == "No filter"}
+    assert len(carried) == 3 and set(carried) <= {r[0] for r in rows}
+    for r in rows:
+        if r[0] in carried:
+            assert (r[2], r[5]) == (carried[r[0]][4], carried[r[0]][5]), r[0]
     # docs/report.md's paper-protocol tables are the report's rows, in its order (no row left out between).
     doc = (DOCS / "report.md").read_text()
     occ = doc[doc.index("**Excess-region occupancy on the six fixed benches"):]
@@ -110,3 +116,22 @@ def test_docs_numbers_are_the_committed_reports():
     full = _md_rows((DOCS / "paper_report" / "noise_frontier_bench_scripted.md").read_text())
     keep = [full[0].index(c) for c in noise[0]]
     assert noise == [[r[i] for i in keep] for r in full]
+    # "The fallback comparison at 192 episodes": its rows are the paper report's frontier-bench fallback rows, number for number.
+    fb = doc[doc.index("## The fallback comparison at 192 episodes"):]
+    fb = _md_rows(fb[fb.index("| Predicate"): fb.index("\n\n", fb.index("| Predicate"))])
+    report = _md_rows((DOCS / "paper_report" / "fallback_frontier_bench_scripted.md").read_text())
+    assert fb[0] == report[0] and len(fb) == 6
+    assert all(r in report for r in fb[1:]), [r for r in fb[1:] if r not in report]
+
+
+def test_a_real_run_shows_the_committed_full_report():
+    # docs/report.md's "A real run" embeds the paper report's frontier-bench table as the report writes it (n and
+    # paired-difference columns, no fallback rows), and every image docs/report.md shows is a committed file.
+    doc = (DOCS / "report.md").read_text()
+    real = doc[doc.index("## A real run"): doc.index("## The paper protocol at its own counts")]
+    shown = _md_rows(real[real.index("| Predicate"): real.index("\n\n", real.index("| Predicate"))])
+    assert shown == _md_rows((DOCS / "paper_report" / "frontier_frontier_bench_scripted.md").read_text())
+    assert "d success [95% CI]" in shown[0] and not {"hold", "sampled search"} & {r[3] for r in shown[1:]}
+    images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", doc)
+    assert images and all((DOCS / i).is_file() for i in images), [i for i in images if not (DOCS / i).is_file()]
+    assert "example_report" not in doc and not (DOCS / "example_report").exists()
