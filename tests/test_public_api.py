@@ -23,6 +23,16 @@ def test_every_public_name_is_documented_and_exported_once():
     assert set(gym_all) <= gym_names
 
 
+def test_every_registered_predicate_and_fallback_is_public():
+    # the registries are the source of the kinds; the facade's list is written out, so a kind added to the
+    # registry and forgotten here would be reachable only through twoterm_cli (internal)
+    from twoterm_cli.filter import registry
+
+    kinds = {e.cls.__name__ for e in [*registry.PREDICATES.values(), *registry.FALLBACKS.values()]}
+    assert kinds <= set(twoterm.__all__), sorted(kinds - set(twoterm.__all__))
+    assert all(getattr(twoterm, k) is getattr(__import__("twoterm_cli.filter", fromlist=[k]), k) for k in kinds)
+
+
 def test_biased_geometry_wraps_a_geometry_that_only_answers_the_protocol():
     world = twoterm.BoxWorld(twoterm.Box((0.0, -0.05, 0.0), (0.02, 0.02, 0.02)),
                              [(twoterm.Box((-0.03, 0.0, 0.0), (0.004, 0.01, 0.003)),

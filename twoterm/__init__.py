@@ -42,6 +42,8 @@ from twoterm_cli.filter import (
     Conjunctive,
     ContactMonitor,
     Decision,
+    Declared,
+    FallbackBase,
     FallbackRecord,
     GapBox,
     Geometry,
@@ -52,7 +54,9 @@ from twoterm_cli.filter import (
     RuntimeFilter,
     SampledSearch,
     SingleTerminal,
+    SlowDown,
     TwoSite,
+    param,
 )
 from twoterm_cli.filter.registry import fallback as fallback_entry
 from twoterm_cli.filter.registry import predicate as predicate_entry
@@ -92,7 +96,8 @@ def connect(db: str = "twoterm.db"):
 __all__ = [
     # filter core
     "Predicate", "Conjunctive", "TwoSite", "Composite", "SingleTerminal", "MidpointKeepOut", "GapBox", "ContactMonitor",
-    "Hold", "Retreat", "SampledSearch", "BarrierProjection", "FallbackRecord", "RuntimeFilter", "Decision",
+    "Hold", "Retreat", "SampledSearch", "BarrierProjection", "SlowDown", "FallbackRecord", "RuntimeFilter", "Decision",
+    "Declared", "FallbackBase", "param",
     "FORECAST_GAIN_M", "Geometry", "TERMINALS", "CONTACT", "Box", "BoxWorld", "SensingNoise", "BiasedGeometry",
     "register_predicate", "register_fallback", "predicate_entry", "fallback_entry",
     # episodes
