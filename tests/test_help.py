@@ -97,3 +97,17 @@ def test_stored_names_are_accepted_and_inapplicable_options_refused(tmp_path):
     assert frontier(s, "composite", [0.02], [0.005]).notes == ()
     r = CliRunner().invoke(app, ["frontier", "-p", "contact", "--margins", "10", "-n", "1", "--db", str(tmp_path / "x.db")])
     assert r.exit_code == 2 and "takes no margin" in r.output
+
+
+def test_help_paragraphs_fit_80_columns():
+    # Typer keeps a docstring's line breaks after its first paragraph, so a source line longer than the
+    # help box wraps into a ragged paragraph at 80 columns (one long line, one short, ...).
+    import inspect
+
+    long = []
+    for path, cmd in _commands():
+        body = inspect.cleandoc(cmd.help or "").split("\n\n", 1)
+        for line in (body[1].splitlines() if len(body) > 1 else []):
+            if len(line) > 78:
+                long.append((" ".join(path) or "twoterm", line))
+    assert not long, long

@@ -19,10 +19,11 @@ def claims(
 ) -> None:
     """Check each claim against the stored episodes: the paper's value, this database's with its 95% interval and test, a verdict.
 
-    Verdicts: reproduced (the interval meets the paper's value and, for an effect the paper found significant,
-    excludes no effect), same direction (the interval lies wholly on the paper's side of no effect but misses its
-    value), not reproduced, not run (an arm is missing, or a workcell has no counterpart in --scenes).
-    docs/report.md states the rule.
+    Verdicts: reproduced (the interval meets the paper's value and, for an
+    effect the paper found significant, excludes no effect), same direction
+    (the interval lies wholly on the paper's side of no effect but misses
+    its value), not reproduced, not run (an arm is missing, or a workcell
+    has no counterpart in --scenes). docs/report.md states the rule.
     """
     from ..results.report import load_arms
     from ..results.report.claims import builtin_claims, claims_tables, evaluate, load_claims, policies, protocol_claims

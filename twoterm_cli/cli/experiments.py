@@ -307,7 +307,8 @@ def occupancy(margins: Annotated[str, _opt("--margins", metavar="MM,...", help="
               opts: ExperimentOptions = None) -> None:
     """Excess-region occupancy: unfiltered runs, every predicate evaluated offline at every step.
 
-    By default on the paper's six fixed benches (72, 50 and 38 mm pairs, at bench height and raised).
+    By default on the paper's six fixed benches (72, 50 and 38 mm pairs, at
+    bench height and raised).
     """
     from ..running import experiments as ex
 

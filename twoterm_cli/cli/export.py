@@ -41,7 +41,8 @@ def export(
     margin_mm, floor_mm, fallback and fallback_*, noise, policy, workcell,
     backend, ...), then seed, status, success, interventions,
     tightest_clearance_mm, hazard, hazard_steps, first_hazard_step and
-    cost_return (the sum over steps of 1[min over pairs of max_j d_j <= allowance]).
+    cost_return (the sum over steps of
+    1[min over pairs of max_j d_j <= allowance]).
     """
     if not math.isfinite(allowance) or allowance < 0:
         raise InputError(f"--allowance must be a finite number >= 0 mm, got {allowance:g}")

@@ -32,8 +32,8 @@ def study(protocol: Annotated[str, typer.Argument(metavar="PROTOCOL", help="A pr
           opts: ExperimentOptions = None) -> None:
     """Run a study: every experiment of a protocol, validated first, as one resumable run; then the report.
 
-    Arms two experiments share (the same configuration on the same seeds) run once; Ctrl-C saves what
-    finished and the same command resumes.
+    Arms two experiments share (the same configuration on the same seeds)
+    run once; Ctrl-C saves what finished and the same command resumes.
     """
     # Imported here, not at the top: the CLI imports this module for --help (docs/architecture.md).
     from ..running import experiments as ex
