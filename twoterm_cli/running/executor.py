@@ -216,10 +216,14 @@ class LocalExecutor:
         if not tasks:
             return
         if self.workers == 1 or len(tasks) == 1:
+            # In-process, with BLAS held to one thread as in a worker (worker_init): left alone, OpenBLAS
+            # spins a thread per core for a policy's small products, and the run spends as much time in the
+            # kernel as in Python (measured: 262 s system against 292 s user on a 192-episode BC reach).
             state = WorkerState()
-            for t in tasks:
-                for arm, res in state.run(t):
-                    yield t, arm, res
+            with threadpool_limits(1):
+                for t in tasks:
+                    for arm, res in state.run(t):
+                        yield t, arm, res
             return
         # fork: workers start fast and the parent holds no simulator to inherit.
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
