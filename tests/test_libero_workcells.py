@@ -60,7 +60,7 @@ def _module_in_model(wc: Workcell) -> None:
                 assert d.geom_xpos[g][2] + m.geom_size[g][2] == pytest.approx(top[2] + mod.height_m, abs=1e-6)
     # The suite's init states still fit: the modules added no degrees of freedom.
     lib = spec.libero
-    state = ls.resolve_task(lib.suite, lib.task).init_states()[lib.init_state]
+    state = ls.resolve_task(lib.suite, lib.task).init_states()[lib.reference_init_state]
     assert state.shape[0] == 1 + m.nq + m.nv
 
 

@@ -84,7 +84,10 @@ class Workcell:
 
     def reset(self, seed: int, layout_rng: np.random.Generator) -> Observation:
         """Reset to the start of an episode; per-episode scene variation comes from ``layout_rng``."""
-        self._last_obs = self.env.reset(layout_rng=layout_rng)
+        if self.spec.libero is not None:
+            self._last_obs = self.env.reset(layout_rng=layout_rng, seed=seed)  # the seed picks the init state
+        else:
+            self._last_obs = self.env.reset(layout_rng=layout_rng)
         if self.backend == "lean":
             from .lean import LeanStepper
 

@@ -129,10 +129,12 @@ class LiberoModulesMixin:
     welded = False  # the payload is a free object of the scene, grasped by the policy
 
     def __init__(self, bddl_file_name, *, modules=(), surface_z: float = 0.0, spec=None, facts: SceneFacts | None = None,
-                 init_state: np.ndarray | None = None, **kwargs):
+                 init_states: np.ndarray | None = None, **kwargs):
         self.twoterm_modules = tuple(modules)
         self.twoterm_surface_z = float(surface_z)
-        self.spec, self.facts, self.twoterm_init_state = spec, facts, init_state
+        # The task's init states, (N, state size): the workcell's [libero] init_state picks one per episode.
+        self.spec, self.facts, self.twoterm_init_states = spec, facts, init_states
+        self.init_index = None  # the init state the last reset started from
         self._layout_rng = np.random.default_rng(0)
         super().__init__(bddl_file_name, **kwargs)
         # The task frame's origin, as the home-built environment names it (Workcell reads it).
@@ -189,8 +191,15 @@ class LiberoModulesMixin:
         self._half_height = self._centre = None
 
     # -- episodes ------------------------------------------------------------------------------
-    def reset(self, layout_rng: np.random.Generator | None = None):
-        """Reset to the workcell's init state; module layouts and LIBERO's own sampling come from ``layout_rng``.
+    def reset(self, layout_rng: np.random.Generator | None = None, seed: int = 0):
+        """Reset to episode ``seed``'s init state; module layouts and LIBERO's own sampling come from ``layout_rng``.
+
+        The init state is the workcell's fixed one, or with ``init_state =
+        "per_seed"`` the suite's init state ``seed mod N``, as openvla's
+        LIBERO evaluation starts episode k from init state k
+        (``env.set_init_state(initial_states[episode_idx])``). The modules do
+        not move with it: they stand where the reference init state's pick
+        and place put them (docs/workcells.md).
 
         LIBERO's reset samples fixture placements (a cabinet, a stove) from
         numpy's global generator, which its evaluation seeds once per run;
@@ -208,7 +217,9 @@ class LiberoModulesMixin:
             super().reset()
         finally:
             np.random.set_state(saved)
-        self.sim.set_state_from_flattened(np.asarray(self.twoterm_init_state, dtype=float))
+        states = self.twoterm_init_states
+        self.init_index = self.spec.libero.init_index(seed, states.shape[0])
+        self.sim.set_state_from_flattened(np.asarray(states[self.init_index], dtype=float))
         self._park_replaced()
         for i, mod in enumerate(self.twoterm_modules):
             (cx, cy), yaw = mod.center_m, mod.yaw_deg
@@ -389,12 +400,12 @@ def make_workcell_env(spec, camera: bool = False):
         raise WorkcellError(f"{spec.source}: field 'libero': recorded with another LIBERO build: {diff}")
     try:
         task = resolve_task(lib.suite, lib.task)
-        check_init_state(task, lib.init_state)
-        facts = scene_facts(task, lib.init_state)
+        check_init_state(task, lib.reference_init_state)
+        facts = scene_facts(task, lib.reference_init_state)
     except LiberoUnavailable as exc:
         raise WorkcellError(f"{spec.source}: field 'libero': {exc}") from None
     except ValueError as exc:
         field = "libero.init_state" if "init state" in str(exc) else "libero.task"
         raise WorkcellError(f"{spec.source}: field '{field}': {exc}") from None
     return make_env(task, modules=spec.modules, surface_z=facts.surface_z, camera=camera, horizon=spec.max_steps + 20,
-                    spec=spec, facts=facts, init_state=task.init_states()[lib.init_state])
+                    spec=spec, facts=facts, init_states=task.init_states())

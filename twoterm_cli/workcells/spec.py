@@ -84,6 +84,14 @@ class LayoutSpec:
     yaw_deg: tuple[float, float]
 
 
+#: ``[libero] init_state = "per_seed"``: episode seed s starts from the suite's init state s mod N (N: the
+#: task's count, 50), as openvla's LIBERO evaluation runs episode k from init state k.
+PER_SEED = "per_seed"
+#: The init state a ``per_seed`` workcell's scene facts are read from: the pick and place spots, and so the
+#: module placement derived from them, stay where this one has them while the objects' starts vary per seed.
+REFERENCE_INIT_STATE = 0
+
+
 @dataclass(frozen=True)
 class LiberoSpec:
     """A LIBERO task the workcell's modules are added to (``[libero]``; docs/workcells.md).
@@ -97,15 +105,24 @@ class LiberoSpec:
     suite: str
     task: str  # the task's name in LIBERO's task map
     task_index: int  # its index in the suite's default order
-    init_state: int  # which of the suite's init states every episode starts from
+    init_state: int | str  # the init state every episode starts from, or PER_SEED (seed s: s mod N)
     versions: tuple[tuple[str, str], ...] = ()
     replaces: tuple[str, ...] = ()  # distractors the modules replace: taken out of the scene (the paper's method)
 
+    @property
+    def reference_init_state(self) -> int:
+        """Return the init state the scene facts (pick, place, module placement) come from."""
+        return REFERENCE_INIT_STATE if self.init_state == PER_SEED else int(self.init_state)
+
+    def init_index(self, seed: int, count: int) -> int:
+        """Return the init state episode ``seed`` starts from, of the task's ``count``."""
+        return int(seed) % count if self.init_state == PER_SEED else int(self.init_state)
+
     def facts(self):
-        """Return the scene's facts (:class:`~.libero_tasks.SceneFacts`), read from LIBERO's files."""
+        """Return the scene's facts (:class:`~.libero_tasks.SceneFacts`) at the reference init state, from LIBERO's files."""
         from . import libero_tasks as ls
 
-        return ls.scene_facts(ls.resolve_task(self.suite, self.task), self.init_state)
+        return ls.scene_facts(ls.resolve_task(self.suite, self.task), self.reference_init_state)
 
     def to_data(self) -> dict:
         return {"source": "libero", "suite": self.suite, "task": self.task, "task_index": self.task_index,
@@ -164,7 +181,8 @@ class WorkcellSpec:
                                      tuple(m["busbar_m"]), float(m["height_m"])) for m in data["modules"]),
             layout=None if lay is None else LayoutSpec(tuple(lay["x_m"]), tuple(lay["y_m"]), tuple(lay["yaw_deg"])),
             source=source,
-            libero=None if lib is None else LiberoSpec(lib["suite"], lib["task"], int(lib["task_index"]), int(lib["init_state"]),
+            libero=None if lib is None else LiberoSpec(lib["suite"], lib["task"], int(lib["task_index"]),
+                                                      PER_SEED if lib["init_state"] == PER_SEED else int(lib["init_state"]),
                                                       tuple(sorted(lib["versions"].items())), tuple(lib.get("replaces", ()))),
         )
         return spec.with_digest()
@@ -381,13 +399,16 @@ def _parse_libero(data: dict, source: str) -> WorkcellSpec:
             except ValueError as exc:
                 c.fail("libero.task", str(exc))
         init = table.get("init_state", 0)
-        if isinstance(init, bool) or not isinstance(init, int):
-            c.fail("libero.init_state", f"must be an integer index, got {init!r}")
+        if init != PER_SEED and (isinstance(init, bool) or not isinstance(init, int)):
+            hint = suggest(init, (PER_SEED,)) if isinstance(init, str) else ""
+            c.fail("libero.init_state", f'must be an integer index or "{PER_SEED}" (seed s starts from init state '
+                                        f"s mod N), got {init!r}{hint}")
             task = None
         if task is not None:
+            ref = REFERENCE_INIT_STATE if init == PER_SEED else init
             try:
-                ls.check_init_state(task, init)
-                facts = ls.scene_facts(task, init)
+                ls.check_init_state(task, ref)
+                facts = ls.scene_facts(task, ref)
             except ValueError as exc:
                 c.fail("libero.init_state" if "init state" in str(exc) else "libero.task", str(exc))
             except (OSError, KeyError, zipfile.BadZipFile, pickle.UnpicklingError) as exc:

@@ -76,10 +76,11 @@ def _libero_head(spec: WorkcellSpec, name: str | None, fill_in: bool) -> list[st
         f"max_steps = {spec.max_steps}",
         "",
         "[libero]",
-        "# The suite, the task (its name, or its index in LIBERO's default order) and the init state every episode starts from.",
+        "# The suite, the task (its name, or its index in LIBERO's default order) and the init state every episode starts",
+        "# from: an index, or \"per_seed\" (seed s starts from init state s mod N; the modules stay where init state 0 puts them).",
         f"suite = {_str(lib.suite)}",
         f"task = {_str(lib.task)}",
-        f"init_state = {lib.init_state}",
+        f"init_state = {_str(lib.init_state) if isinstance(lib.init_state, str) else lib.init_state}",
         "# Distractors the modules replace (taken out of the scene), by their LIBERO object names.",
         "replaces = [" + ", ".join(_str(r) for r in lib.replaces) + "]",
     ]

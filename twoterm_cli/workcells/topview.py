@@ -96,14 +96,25 @@ def _inset(ax, spec: WorkcellSpec, g, m, mm: float) -> tuple[float, float, float
 
 
 def _libero_objects(ax, spec: WorkcellSpec) -> list:
-    """Draw the LIBERO scene's other movable objects where the init state puts them; return their legend handles."""
+    """Draw the LIBERO scene's other movable objects where the (reference) init state puts them; return legend handles.
+
+    With ``init_state = "per_seed"`` the payload's start in each of the
+    task's init states is drawn too: the spread its episodes start from.
+    """
     from matplotlib.lines import Line2D
 
     from . import libero_tasks as ls
 
     lib = spec.libero
     task = ls.resolve_task(lib.suite, lib.task)
-    facts, state = lib.facts(), task.init_states()[lib.init_state]
+    states = task.init_states()
+    facts, state = lib.facts(), states[lib.reference_init_state]
+    out = []
+    if lib.init_state == "per_seed":
+        a = 1 + ls.ROBOT_NQ + 7 * facts.objects.index(facts.payload)
+        ax.plot(states[:, a] * 1000, states[:, a + 1] * 1000, ".", color="#2060c0", ms=2.5, alpha=0.6, zorder=3)
+        out.append(Line2D([], [], marker=".", ms=4, ls="none", color="#2060c0",
+                          label=f"payload start in each of the {states.shape[0]} init states"))
     replaced = False
     for k, name in enumerate(facts.objects):
         if name in (facts.payload, facts.goal):
@@ -117,11 +128,18 @@ def _libero_objects(ax, spec: WorkcellSpec) -> list:
             continue
         ax.plot(x, y, "s", color="#a08060", ms=5, zorder=3)
         ax.annotate(name, (x, y), (5, -3), textcoords="offset points", fontsize=5.5, color="#705030", va="top")
-    out = [Line2D([], [], marker="s", ms=5, ls="none", color="#a08060", label="other scene object (named)")]
+    out.append(Line2D([], [], marker="s", ms=5, ls="none", color="#a08060", label="other scene object (named)"))
     if replaced:
         out.append(Line2D([], [], marker="x", ms=6, ls="none", color="0.55", label="scene object replaced by a module"))
     out.append(Line2D([], [], ls="none", label=f"payload: {facts.payload}; goal: {facts.goal}"))
     return out
+
+
+def ls_count(lib) -> int:
+    """Return how many init states the LIBERO task of ``lib`` has."""
+    from . import libero_tasks as ls
+
+    return int(ls.resolve_task(lib.suite, lib.task).init_states().shape[0])
 
 
 def write_topview(spec: WorkcellSpec, path: str | Path, w_range_mm: tuple[float, float] | None = None) -> Path:
@@ -202,8 +220,12 @@ def topview_figure(spec: WorkcellSpec, w_range_mm: tuple[float, float] | None = 
     title = f"{spec.name}: top view, bench frame (mm)"
     if spec.libero is not None:
         lib = spec.libero
-        title = (f"{spec.name}: top view, task frame (mm)\n{lib.suite} task {lib.task_index}, init state {lib.init_state}, "
-                 f"on the {lib.facts().kind}")
+        title = f"{spec.name}: top view, task frame (mm)\n{lib.suite} task {lib.task_index}, "
+        if lib.init_state == "per_seed":
+            n = ls_count(lib)
+            title += f"on the {lib.facts().kind}\ninit state: seed mod {n} (shown: {lib.reference_init_state})"
+        else:
+            title += f"init state {lib.init_state}, on the {lib.facts().kind}"
     if w_range_mm:
         title += f"\n{spec.payload}: half-extent w {w_range_mm[0]:g}-{w_range_mm[1]:g} mm"
     ax.set_title(title, fontsize=9)
