@@ -156,3 +156,19 @@ def test_a_bad_init_state_is_one_line_naming_file_and_field(tmp_path, value, say
     r = CliRunner().invoke(app, ["workcells", "show", str(p)])
     lines = [ln for ln in r.output.strip().splitlines() if ln.strip()]
     assert r.exit_code == 2 and len(lines) == 1 and "field 'libero.init_state'" in lines[0] and "mine.toml" in lines[0]
+
+
+def test_an_episode_does_not_depend_on_which_seed_a_process_ran_first(frontier):
+    """The payload's geometry is measured at the reference init state, whatever the first seed (workers differ)."""
+    frontier.reset(0, episode_rng(0, LAYOUT_STREAM))
+    fresh = Workcell(load("libero_frontier_bench"))
+    try:
+        out = []
+        for wc in (fresh, frontier):  # the fresh one's first reset is seed 17
+            obs = wc.reset(17, episode_rng(17, LAYOUT_STREAM))
+            obs = wc.step(np.array([0.2, -0.1, 0.1, 0, 0, 0, -1]))
+            out.append((obs.payload_pos, obs.payload_half_height, obs.grasp_offset, wc.get_state()))
+        for a, b in zip(*out):
+            assert np.array_equal(a, b)
+    finally:
+        fresh.close()

@@ -218,6 +218,12 @@ class LiberoModulesMixin:
         finally:
             np.random.set_state(saved)
         states = self.twoterm_init_states
+        if self._centre is None:
+            # The payload's geometry is measured once per built model; at the reference init state, so the
+            # measurement (to its last bit) is the same whichever seed a worker happens to run first.
+            self.sim.set_state_from_flattened(np.asarray(states[self.spec.libero.reference_init_state], dtype=float))
+            self.sim.forward()
+            self._measure_payload()
         self.init_index = self.spec.libero.init_index(seed, states.shape[0])
         self.sim.set_state_from_flattened(np.asarray(states[self.init_index], dtype=float))
         self._park_replaced()
