@@ -112,8 +112,8 @@ def _libero_objects(ax, spec: WorkcellSpec) -> list:
     out = []
     if lib.init_state == "per_seed":
         a = 1 + ls.ROBOT_NQ + 7 * facts.objects.index(facts.payload)
-        ax.plot(states[:, a] * 1000, states[:, a + 1] * 1000, ".", color="#2060c0", ms=2.5, alpha=0.6, zorder=3)
-        out.append(Line2D([], [], marker=".", ms=4, ls="none", color="#2060c0",
+        ax.plot(states[:, a] * 1000, states[:, a + 1] * 1000, ".", color="#0a2a60", ms=2.0, alpha=0.8, zorder=5)
+        out.append(Line2D([], [], marker=".", ms=4, ls="none", color="#0a2a60",
                           label=f"payload start in each of the {states.shape[0]} init states"))
     replaced = False
     for k, name in enumerate(facts.objects):
