@@ -216,3 +216,32 @@ def test_report_reads_its_claims_in_the_scene_asked_for(tmp_path):
     assert "libero scenes" in md and "-0.400 [" in md and "frontier_bench -> libero_frontier_bench" in md
     r = CliRunner().invoke(app, ["report", "--db", str(db), "--out", str(tmp_path / "bad"), "--scenes", "nope"])
     assert r.exit_code == 2 and "scenes.nope: no such scene table" in r.output and not (tmp_path / "bad").exists()
+
+
+def test_the_built_in_claims_load_where_libero_is_not_installed():
+    # Every report reads the built-in claims file; its LIBERO map must be checked without loading a LIBERO
+    # workcell, which needs the libero extra (a plain `pip install .`: the README's first command).
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent("""
+        from twoterm_cli.workcells import libero_tasks
+
+        def absent():
+            raise libero_tasks.LiberoUnavailable("LIBERO is not installed")
+
+        libero_tasks._libero_package_dir = absent
+        from twoterm_cli.results.report.claims import load_claims
+        from twoterm_cli.workcells.spec import load
+        try:
+            load("libero_frontier_bench")
+        except Exception as exc:
+            print("libero workcell refused:", type(exc).__name__)
+        cs = load_claims("paper")
+        print(len(cs.claims), sorted(cs.scenes))
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "libero workcell refused" in out.stdout  # the stand-in for a missing LIBERO took effect
+    assert out.stdout.strip().endswith("60 ['libero']")

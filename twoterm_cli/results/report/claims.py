@@ -369,10 +369,21 @@ def parse_claims(data: dict, source: str) -> ClaimSet:
 
 
 def _builtin_spec(name: str):
-    """Return the built-in workcell ``name``'s spec, or None for a name that is not built in (a workcell file's)."""
-    from ...workcells.spec import builtin_names, load
+    """Return the built-in workcell ``name``'s condition and LIBERO table (None: home-built), or None for a name
+    that is not built in (a workcell file's).
 
-    return load(name) if name in builtin_names() else None
+    Read from the TOML, not loaded: loading a LIBERO workcell needs the ``libero`` extra, and every report reads
+    the built-in claims file, so a plain install must be able to check its map.
+    """
+    import tomllib
+    from types import SimpleNamespace
+
+    from ...workcells.spec import _builtin_dir, builtin_names
+
+    if name not in builtin_names():
+        return None
+    data = tomllib.loads((_builtin_dir() / f"{name}.toml").read_text(encoding="utf-8"))
+    return SimpleNamespace(condition=data.get("condition"), libero=data.get("libero"))
 
 
 def _scenes(data: Any, fail) -> dict[str, Scene]:
