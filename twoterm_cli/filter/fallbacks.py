@@ -8,6 +8,7 @@ first three entries) is changed; rotation and gripper pass through.
 
 from __future__ import annotations
 
+import abc
 from dataclasses import dataclass
 from typing import Callable, ClassVar, Protocol
 
@@ -54,7 +55,7 @@ class FallbackRecord:
     candidates: int = 0  # candidate translations evaluated
 
 
-class FallbackBase(Declared):
+class FallbackBase(Declared, abc.ABC):
     """Base of every fallback: a frozen dataclass whose declared fields are its parameters.
 
     A fallback is ``@register_fallback(label, ...)`` on a subclass that is a
@@ -67,8 +68,9 @@ class FallbackBase(Declared):
     defaults included), the report label and CSV columns, and help text.
     """
 
+    @abc.abstractmethod
     def __call__(self, action: np.ndarray, oracle: Oracle, slack_u: float) -> tuple[np.ndarray, FallbackRecord]:
-        raise NotImplementedError
+        """Return the fallback's action for the filtered ``action`` and what it did."""
 
 
 def _with_translation(action: np.ndarray, u: np.ndarray) -> np.ndarray:
