@@ -1,7 +1,9 @@
 """How fast the light commands answer: median wall and CPU time and peak RSS, against the targets.
 
 Runs each command in a fresh interpreter (``python -m twoterm_cli ...``, after
-one warm-up run so the file cache is warm) --runs times and prints the median
+one warm-up run so the file cache is warm) --runs times, round by round
+(every command once per round, so the host's own changes in speed fall on
+all of them alike), and prints the median
 and the best wall time (on a loaded machine the best is the nearest to an
 idle one), the median CPU time (user + system, less disturbed by other load
 than wall time), and the peak resident memory. ``sql`` runs on
@@ -17,7 +19,11 @@ bytecode (the warm-up run writes it, even where PYTHONDONTWRITEBYTECODE is
 set); ``--source`` compiles every module from source on every run instead
 (about 10 to 40 ms more per command).
 
-    python benchmarks/light_commands.py [--runs 7] [--compare DIR] [--source]
+``--installed`` times each checkout installed as the README installs it
+(``pip install .``): a development environment's editable install adds its
+finder to every interpreter start.
+
+    python benchmarks/light_commands.py [--runs 7] [--compare DIR] [--source] [--installed]
 """
 
 from __future__ import annotations
@@ -70,12 +76,29 @@ def _env(source: Path | None, bytecode: bool = True) -> dict:
     return env
 
 
-def _small_db(folder: Path, env: dict) -> Path:
+def _small_db(folder: Path, python: str, env: dict) -> Path:
     db = folder / "small.db"
     shutil.copy(ROOT / "tests" / "fixtures" / "twoterm_rev0003.db", db)
-    subprocess.run([sys.executable, "-m", "twoterm_cli", "db", "upgrade", "--db", str(db)], env=env, check=True,
+    subprocess.run([python, "-m", "twoterm_cli", "db", "upgrade", "--db", str(db)], env=env, check=True,
                    stdout=subprocess.DEVNULL, cwd=folder)
     return db
+
+
+def _installed(checkout: Path, folder: Path) -> str:
+    """Install ``checkout`` as the README's ``pip install .`` does, in a fresh environment; return its python.
+
+    The package goes into its own folder (a wheel built from the checkout, bytecode compiled by pip); the
+    dependencies are this interpreter's, on the path after it. So the editable install's finder, which a
+    development environment's every start loads (pathlib and importlib.util, 15 to 40 ms here), is not there.
+    """
+    site = folder / "site"
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
+                    "--target", str(site), str(checkout)], check=True, stdout=subprocess.DEVNULL)
+    venv = folder / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
+    here = next(Path(p) for p in sys.path if p.endswith("site-packages"))
+    (next((venv / "lib").glob("python*")) / "site-packages" / "twoterm_bench.pth").write_text(f"{site}\n{here}\n")
+    return str(venv / "bin" / "python")
 
 
 def main() -> None:
@@ -83,37 +106,55 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=7, help="timed runs per command (after one warm-up)")
     ap.add_argument("--compare", type=Path, metavar="DIR", help="another checkout whose twoterm_cli to time alongside")
     ap.add_argument("--source", action="store_true", help="compile every module from source each run (no cached bytecode)")
+    ap.add_argument("--installed", action="store_true",
+                    help="time each checkout installed as `pip install .` installs it, not through this environment's "
+                         "editable install")
     args = ap.parse_args()
     bytecode = not args.source
-    sources = {"this": None}
+    checkouts = {"this": ROOT}
     if args.compare is not None:
         if not (args.compare / "twoterm_cli" / "__init__.py").exists():
             raise SystemExit(f"{args.compare}: no twoterm_cli package there")
-        sources["compare"] = args.compare.resolve()
-    base = [sys.executable, "-m", "twoterm_cli"]
+        checkouts["compare"] = args.compare.resolve()
     with tempfile.TemporaryDirectory() as tmp:
-        dbs = {}
-        for name, src in sources.items():
+        # name -> (python, environment): this checkout through the editable install (PYTHONPATH unset),
+        # another through PYTHONPATH (ahead of the editable install's finder), or each installed.
+        sources = {}
+        for name, checkout in checkouts.items():
             (Path(tmp) / name).mkdir()
-            dbs[name] = _small_db(Path(tmp) / name, _env(src, bytecode))
-        floor = [_once([sys.executable, "-c", "pass"], _env(None, bytecode)) for _ in range(args.runs)]
+            if args.installed:
+                sources[name] = (_installed(checkout, Path(tmp) / name), _env(None, bytecode))
+            else:
+                sources[name] = (sys.executable, _env(None if name == "this" else checkout, bytecode))
+        dbs = {name: _small_db(Path(tmp) / name, *sources[name]) for name in sources}
         print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} CPUs; "
-              f"{'cached bytecode' if bytecode else 'compiled from source each run'}")
-        print(f"python -c pass: {statistics.median(w for w, _, _ in floor):.3f} s wall (the interpreter's own start)")
+              f"{'cached bytecode' if bytecode else 'compiled from source each run'}; "
+              f"{'installed as pip install . does' if args.installed else 'this environment (editable install)'}")
+        runs = {(label, name): [] for label, _, _ in COMMANDS for name in sources}
+        floor = []
+        lines = {(label, name): [sources[name][0], "-m", "twoterm_cli"] + [a.replace("{db}", str(dbs[name])) for a in argv]
+                 for label, argv, _ in COMMANDS for name in sources}
+        for (label, name), cmd in lines.items():
+            _once(cmd, sources[name][1])  # warm-up: file cache and bytecode
+        # Round by round, every command once (and the bare interpreter), so a change in the host's own speed
+        # (measured here: `python -c pass` from 0.02 to 0.11 s within minutes) falls on every command alike.
+        for r in range(args.runs):
+            floor.append(_once([sources["this"][0], "-c", "pass"], sources["this"][1]))
+            for (label, name), cmd in lines.items():
+                runs[label, name].append(_once(cmd, sources[name][1]))
+            print(f"\rround {r + 1}/{args.runs}", end="", file=sys.stderr, flush=True)
+        print("\r", end="", file=sys.stderr)
+        fw = [w for w, _, _ in floor]
+        print(f"python -c pass: median {statistics.median(fw):.3f} s, best {min(fw):.3f} s wall "
+              f"(the interpreter's own start; a median far above the best says the host's speed varied)")
         head = f"{'command':32} {'wall s':>7} {'best s':>7} {'cpu s':>6} {'RSS MB':>7} {'target':>10}"
         if args.compare:
             head += f" {'compare wall':>12} {'cpu':>5} {'RSS':>5} {'wall ratio':>10}"
         print(head)
         for label, argv, target in COMMANDS:
-            got = {name: [] for name in sources}
-            for name, src in sources.items():
-                _once(base + [a.replace("{db}", str(dbs[name])) for a in argv], _env(src, bytecode))  # warm-up
-            for _ in range(args.runs):
-                for name, src in sources.items():  # alternately, so both see the same load
-                    got[name].append(_once(base + [a.replace("{db}", str(dbs[name])) for a in argv], _env(src, bytecode)))
-            med = {n: [statistics.median(r[i] for r in rs) for i in range(3)] for n, rs in got.items()}
+            med = {n: [statistics.median(r[i] for r in runs[label, n]) for i in range(3)] for n in sources}
             wall, cpu, rss = med["this"]
-            best = min(w for w, _, _ in got["this"])
+            best = min(w for w, _, _ in runs[label, "this"])
             verdict = "-" if target is None else f"{target:g} {'met' if wall <= target else 'MISSED'}"
             line = f"{label:32} {wall:7.3f} {best:7.3f} {cpu:6.3f} {rss:7.0f} {verdict:>10}"
             if args.compare:

@@ -83,7 +83,7 @@ def test_version_and_every_help_import_no_heavy_or_database_library(tmp_path):
 
 
 def _command_modules(mods: set[str]) -> set[str]:
-    return {m for m in mods if m.startswith("twoterm_cli.cli.")} - {f"twoterm_cli.cli.{m}" for m in ("common", "helptext", "lazy", "coercion")}
+    return {m for m in mods if m.startswith("twoterm_cli.cli.")} - {f"twoterm_cli.cli.{m}" for m in ("common", "helptext", "lazy", "coercion", "richhelp")}
 
 
 def test_version_and_top_level_help_import_no_command_module_nor_numpy(tmp_path):
@@ -91,6 +91,94 @@ def test_version_and_top_level_help_import_no_command_module_nor_numpy(tmp_path)
     assert "twoterm 0.1.0" in out and "workcells" in out and "Hazard reachability" in out
     assert not loaded & set(HEAVY + DATABASE + NUMERIC), sorted(loaded & set(HEAVY + DATABASE + NUMERIC))
     assert not _command_modules(mods) and "twoterm_cli.filter" not in mods, sorted(mods)
+
+
+#: What twoterm's help never draws: Markdown help (markdown-it) and Rich tracebacks (Pygments); cli/richhelp.py.
+NEVER_DRAWN = ("rich.markdown", "rich.traceback", "rich.syntax", "markdown_it", "pygments")
+
+
+def _script(tmp_path: Path, code: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, cwd=tmp_path, timeout=300,
+                          env={**__import__("os").environ, "COLUMNS": "100"})
+
+
+def test_version_alone_is_answered_before_typer_and_says_what_the_root_command_says(tmp_path):
+    code = ("import sys; sys.argv = ['twoterm', '--version']\nfrom twoterm_cli.__main__ import main\nmain()\n"
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'typer', 'rich', 'click', 'numpy'}), file=sys.stderr)")
+    r = _script(tmp_path, code)
+    assert r.returncode == 0 and r.stderr.strip() == "[]", r.stderr
+    via_root = subprocess.run([sys.executable, "-c", "import sys; sys.argv = ['twoterm', '--version']\n"
+                               "from twoterm_cli.cli import main\nmain()"], capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert via_root.returncode == 0 and r.stdout == via_root.stdout == "twoterm 0.1.0\n", (r.stdout, via_root.stdout)
+    # Anything beside --version goes through the command line: its options and errors.
+    r = subprocess.run([sys.executable, "-m", "twoterm_cli", "--version", "--nope"], capture_output=True, text=True, cwd=tmp_path,
+                       timeout=120)
+    assert r.returncode == 2 and "No such option" in r.stderr, r.stderr
+
+
+def test_help_and_usage_errors_import_neither_markdown_nor_tracebacks(tmp_path):
+    runs = [["--help"], ["frontier", "--help"], ["workcells", "show", "--help"], ["sql", "--help"]]
+    loaded, out, mods = _run(tmp_path, runs, twoterm=True)
+    assert "Hazard reachability" in out and "--margins" in out
+    code = ("import sys; sys.argv = ['twoterm', 'frontier', '--margins', 'x']\nfrom twoterm_cli.cli import main\n"
+            "try:\n    main()\nexcept SystemExit as e:\n    code = e.code\n"
+            "print(code, [m for m in sys.modules if m.split('.')[0] in ('markdown_it', 'pygments') or m in ('rich.markdown', 'rich.traceback')])")
+    r = _script(tmp_path, code)
+    assert r.stdout.strip() == "2 []" and "margins" in r.stderr, (r.stdout, r.stderr)
+    assert not loaded & {"markdown_it", "pygments"}, sorted(loaded & {"markdown_it", "pygments"})
+    code = ("import sys, json; sys.argv = ['twoterm', '--help']\nfrom twoterm_cli.cli import main\n"
+            "try:\n    main()\nexcept SystemExit:\n    pass\nprint(json.dumps(sorted(sys.modules)), file=sys.stderr)")
+    r = _script(tmp_path, code)
+    mods = set(__import__("json").loads(r.stderr.strip().splitlines()[-1]))
+    assert "typer.rich_utils" in mods and not mods & set(NEVER_DRAWN), sorted(mods & set(NEVER_DRAWN))
+
+
+def test_the_deferred_rich_classes_are_the_real_ones_when_used(tmp_path):
+    code = """
+import sys
+from twoterm_cli.cli import app, richhelp
+import typer.rich_utils as ru
+assert "rich.markdown" not in sys.modules and "rich.traceback" not in sys.modules  # nothing drawn yet
+import rich.markdown, rich.traceback
+assert rich.markdown.Markdown is not ru.Markdown and type(rich.markdown).__name__ == "module"
+assert sys.modules["rich.markdown"].__file__.endswith("markdown.py")  # the stand-in module is gone
+md = ru.Markdown("*x*", style="bold")
+assert type(md) is rich.markdown.Markdown and md.style == "bold"
+try:
+    raise ValueError("boom")
+except ValueError as exc:
+    tb = ru.get_traceback(exc, ru.DeveloperExceptionConfig(), [])
+assert type(tb) is rich.traceback.Traceback and tb.trace.stacks[0].exc_value == "boom"
+assert ru.Traceback.from_exception.__func__ is rich.traceback.Traceback.from_exception.__func__
+print("ok")
+"""
+    r = _script(tmp_path, code)
+    assert r.stdout.strip() == "ok", r.stdout + r.stderr
+
+
+def test_a_typer_that_needs_more_of_the_deferred_modules_gets_the_real_ones(tmp_path):
+    # As if a Typer release imported a third name from rich.markdown: the stand-in lacks it, the import
+    # fails, and typer.rich_utils is run again with the real modules.
+    code = """
+import sys
+from twoterm_cli.cli import richhelp
+richhelp.DEFERRED["rich.markdown"] = ()
+richhelp.install()
+import typer.rich_utils as ru, rich.markdown
+assert ru.Markdown is rich.markdown.Markdown, ru.Markdown
+print("ok")
+"""
+    r = _script(tmp_path, code)
+    assert r.stdout.strip() == "ok", r.stdout + r.stderr
+
+
+@pytest.mark.parametrize("args", [["--help"], ["frontier", "--help"], ["workcells", "show", "--help"], ["sql", "-f", "nope", "x"]])
+def test_help_and_errors_are_the_same_with_the_real_rich_modules(tmp_path, args):
+    run = ("import sys{pre}; sys.argv = ['twoterm', *sys.argv[1:]]\nfrom twoterm_cli.cli import main\nmain()")
+    light = _script(tmp_path, run.format(pre=""), *args)
+    real = _script(tmp_path, run.format(pre=", rich.markdown, rich.traceback"), *args)
+    assert light.returncode == real.returncode and light.stdout == real.stdout and light.stderr == real.stderr
+    assert len(light.stdout + light.stderr) > 50
 
 
 def test_a_command_imports_only_its_own_module(tmp_path):

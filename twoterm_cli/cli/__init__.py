@@ -7,9 +7,14 @@ from typing import Annotated
 import typer
 
 from .. import __version__
+from . import richhelp
 from .common import APP, AppOptions, DbOption, QuietOption
 from .helptext import TwotermGroup, tidy
 from .lazy import Entry, LazyGroup
+
+# Typer imports typer.rich_utils only when it draws help or an error: from then on, without rich.markdown
+# and rich.traceback, which twoterm's help never draws (cli/richhelp.py).
+richhelp.install()
 
 #: Every command, in --help order: name, "module:attribute" (a function or a Typer sub-app) and its --help line,
 #: the first paragraph of its own help (cli/lazy.py: a command's module is imported only when it runs).

@@ -11,7 +11,6 @@ timeout.
 from __future__ import annotations
 
 import functools
-import importlib.metadata
 import os
 import platform
 import subprocess
@@ -168,6 +167,8 @@ def _guard(probe) -> str:
 
 
 def _version(dist: str) -> str:
+    import importlib.metadata  # here: `twoterm sql` reads stored provenance and never asks (15 ms to import)
+
     try:
         return importlib.metadata.version(dist)
     except importlib.metadata.PackageNotFoundError:
