@@ -146,3 +146,14 @@ def test_resume_never_reuses_another_configuration(tmp_path, wc, monkeypatch):
     monkeypatch.chdir(wc.parent)
     code, out = _cli("frontier", "--margins", 20, "-n", 3, "-j", 1, "--db", db, "-w", "mine.toml", "-q")
     assert code == 0 and "0 episodes added" in out, out
+
+
+def test_the_digest_is_sha256_of_the_canonical_json():
+    # arms.digest uses CPython's built-in SHA-256 (no OpenSSL on the light commands' path): it must be hashlib's.
+    import hashlib
+
+    from twoterm_cli.arms import canonical_json, digest
+
+    for data in ({}, {"b": [1, 2.5, None], "a": "µ"}, list(range(1000)), "x" * 100_000):
+        assert digest(data) == hashlib.sha256(canonical_json(data).encode()).hexdigest()
+        assert digest(data, 16) == digest(data)[:16]

@@ -244,6 +244,7 @@ def test_workcells_show_imports_neither_numpy_nor_pydantic(tmp_path):
                              twoterm=True)
     assert out.count("payload half-extent w") == len(names) and '"payload_half_extent_mm":[18.0,34.1]' in "".join(out.split())
     assert not loaded & set(HEAVY + DATABASE + NUMERIC), sorted(loaded & set(HEAVY + DATABASE + NUMERIC))
+    assert "_hashlib" not in loaded  # the workcell digest: CPython's own SHA-256, not OpenSSL's (arms.digest)
     assert _command_modules(mods) == {"twoterm_cli.cli.workcells"}, sorted(mods)
 
 

@@ -12,11 +12,18 @@ an absolute path is one arm, and an edited file is a new one.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import asdict, dataclass, field, fields
 
 from .control import SIM_VERSION
+
+try:  # CPython's own SHA-256 (_sha2 from 3.12, _sha256 before): the digest hashlib.sha256 gives, without
+    from _sha2 import sha256 as _sha256  # loading OpenSSL's libcrypto, 10 to 20 ms of `workcells show`
+except ImportError:
+    try:
+        from _sha256 import sha256 as _sha256
+    except ImportError:  # an interpreter without them
+        from hashlib import sha256 as _sha256
 
 
 def canonical_json(data) -> str:
@@ -26,7 +33,7 @@ def canonical_json(data) -> str:
 
 def digest(data, length: int = 64) -> str:
     """Return the SHA-256 hex digest (first ``length`` characters) of plain data's canonical JSON."""
-    return hashlib.sha256(canonical_json(data).encode()).hexdigest()[:length]
+    return _sha256(canonical_json(data).encode()).hexdigest()[:length]
 
 
 @dataclass(frozen=True)
