@@ -3,7 +3,8 @@
 Typer draws every ``--help`` and every usage error with ``typer.rich_utils``,
 and that module imports ``rich.markdown`` (markdown-it, for help written in
 Markdown) and ``rich.traceback`` (Pygments, for pretty tracebacks) at its top:
-measured here, 0.14 s and 0.18 s of the 0.45 s a ``twoterm --help`` took.
+without them ``twoterm --help`` took 0.111 s instead of 0.158 s (medians of 31
+runs on a quiet host, benchmarks/light_commands.py).
 twoterm writes its help in Rich markup (Typer's default ``rich_markup_mode``)
 and turns Typer's pretty tracebacks off (``pretty_exceptions_enable=False``;
 cli/helptext.py prints an error itself), so neither class is ever drawn.
