@@ -144,10 +144,27 @@ def test_ctrl_c_during_a_run_is_one_line_and_130(tmp_path):
     assert _one_line(err).startswith("interrupted:"), err
 
 
-@pytest.mark.parametrize("delay", [0.5, 2.0, 4.0])
-def test_ctrl_c_during_a_report_is_one_line_and_130(tmp_path, big, delay):
+@pytest.fixture(scope="module")
+def report_s(big, tmp_path_factory):
+    """How long the whole report on ``big`` takes here, from the entry point on: the faster of two runs (the first
+    also warms the caches, and this host's speed varies up to 3x)."""
+    times = []
+    for _ in range(2):
+        where = tmp_path_factory.mktemp("whole")
+        p = _spawn(["report", "--db", big, "--out", where / "rep"], where)
+        t0 = time.perf_counter()
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+@pytest.mark.parametrize("share", [0.1, 0.3, 0.5])
+def test_ctrl_c_during_a_report_is_one_line_and_130(tmp_path, big, report_s, share):
+    # At a share of the whole report's time (the database, the tables, the figures), not a fixed delay that a
+    # fast host's report finishes within.
     p = _spawn(["report", "--db", big, "--out", tmp_path / "rep"], tmp_path)
-    time.sleep(delay)
+    time.sleep(share * report_s)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
     if p.returncode == 0:
