@@ -245,3 +245,28 @@ def test_the_built_in_claims_load_where_libero_is_not_installed():
     assert out.returncode == 0, out.stderr
     assert "libero workcell refused" in out.stdout  # the stand-in for a missing LIBERO took effect
     assert out.stdout.strip().endswith("60 ['libero']")
+
+
+def test_a_database_of_libero_arms_reads_the_claims_in_the_libero_scenes_by_default(tmp_path, both):
+    from twoterm_cli.results.report.claims import arms_scene
+
+    db = tmp_path / "libero.db"  # LIBERO arms only, as a paper-libero study stores
+    store = open_store(db)
+    run = store.start_run("synthetic", [])
+    _arm(store, run, _conj("libero_frontier_bench", "retreat"), {s: (s < 8, SAFE) for s in range(10)})
+    _arm(store, run, _conj("libero_frontier_bench", "hold"), {s: (s < 4, SAFE) for s in range(10)})
+    cs = load_claims("paper")
+    assert arms_scene(load_arms(store), cs) == "libero"
+    assert arms_scene(load_arms(both[1]), cs) is None  # both sources: the home-built default, as before
+    env = {"COLUMNS": "400"}
+    r = CliRunner().invoke(app, ["claims", "paper", "--db", str(db)], env=env)
+    assert r.exit_code == 0 and "libero scenes" in r.output and "-0.400 [" in r.output, r.output
+    assert "note: the claims are read on the libero workcells" in r.output
+    r = CliRunner().invoke(app, ["claims", "paper", "--db", str(db), "--scenes", "home-built"], env=env)
+    assert r.exit_code == 0 and "libero scenes" not in r.output and "note:" not in r.output, r.output
+    r = CliRunner().invoke(app, ["report", "--db", str(db), "--out", str(tmp_path / "rep"), "--traces", "0"], env=env)
+    assert r.exit_code == 0 and "note: the claims table reads the libero workcells" in r.output, r.output
+    md = (tmp_path / "rep" / "claims_scripted.md").read_text()
+    assert "libero scenes" in md and "-0.400 [" in md
+    r = CliRunner().invoke(app, ["claims", "paper", "--db", str(both[0])], env=env)  # mixed: home-built, no note
+    assert r.exit_code == 0 and "-0.450 [" in r.output and "note:" not in r.output

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 import typer
 
 from ..errors import InputError
-from .common import DbOption, app_db, handles_errors, out, rich_table
+from .common import DbOption, app_db, err, handles_errors, out, rich_table, say
 
 
 @handles_errors
@@ -15,7 +15,7 @@ def claims(
     which: Annotated[str, typer.Argument(metavar="[paper|PROTOCOL|FILE.toml]", help="The built-in claims (paper), a built-in protocol's (paper-libero: the paper's claims on the LIBERO workcells) or a claims file.")] = "paper",
     db: DbOption = None,
     policy: Annotated[Optional[str], typer.Option("--policy", metavar="KIND", help="Only this policy group (scripted, bc, openvla); default: each group the database has.")] = None,
-    scenes: Annotated[Optional[str], typer.Option("--scenes", metavar="SOURCE", help="Read the claims on this scene source's workcells (libero: each workcell a claim names replaced by its LIBERO counterpart, from the claims file's [scenes.libero]); default: home-built, or the protocol's.")] = None,
+    scenes: Annotated[Optional[str], typer.Option("--scenes", metavar="SOURCE", help="Read the claims on this scene source's workcells (libero: each workcell a claim names replaced by its LIBERO counterpart, from the claims file's [scenes.libero]; home-built: the workcells the claims name); default: the protocol's, else the arms' own where all are on one source, else home-built.")] = None,
 ) -> None:
     """Check each claim against the stored episodes: the paper's value, this database's with its 95% interval and test, a verdict.
 
@@ -26,7 +26,7 @@ def claims(
     has no counterpart in --scenes). docs/report.md states the rule.
     """
     from ..results.report import load_arms
-    from ..results.report.claims import builtin_claims, claims_tables, evaluate, load_claims, policies, protocol_claims
+    from ..results.report.claims import HOME, arms_scene, builtin_claims, claims_tables, evaluate, load_claims, policies, protocol_claims
     from ..running.experiments.study import builtin_protocols, load_protocol
     from ..store import open_store
     from ..store.engine import StoreError, database_url, sqlite_path
@@ -47,5 +47,8 @@ def claims(
         raise StoreError("no finished episodes in the database; run a study first (twoterm study paper)")
     if policy is not None and policy not in groups:
         raise InputError(f"--policy {policy}: the database has no episodes of that policy group; it has {', '.join(groups)}")
+    if scenes is None and (scenes := arms_scene(arms, cs)) is not None:
+        say(f"note: the claims are read on the {scenes} workcells, the only scene source the database's arms are on "
+            f"(--scenes {HOME} for the home-built ones)", console=err)
     for t in claims_tables(evaluate(cs, arms, policy, scenes), cs, scenes):
         out.print(rich_table(t))

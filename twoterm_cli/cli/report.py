@@ -24,12 +24,12 @@ def report(
     arms_opt: Annotated[Optional[str], typer.Option("--arms", metavar="LIST", help="Figures show only these arms (and the unfiltered ones): arm ids or predicate/fallback names, comma-separated.")] = None,
     exclude: Annotated[Optional[str], typer.Option("--exclude", metavar="LIST", help="Figures leave out these arms: arm ids or predicate/fallback names (none: the unfiltered arm).")] = None,
     traces: Annotated[int, typer.Option("--traces", metavar="N", help="With --out: per arm, embed at most N clearance traces of its hazardous or discordant episodes in index.html's episode tables (0: the tables without traces).")] = 20,
-    scenes: Annotated[Optional[str], typer.Option("--scenes", metavar="SOURCE", help="With --out: read the report's claims table on this scene source's workcells (libero: a paper-libero database; twoterm claims --scenes); default: home-built.")] = None,
+    scenes: Annotated[Optional[str], typer.Option("--scenes", metavar="SOURCE", help="With --out: read the report's claims table on this scene source's workcells (libero: a paper-libero database; twoterm claims --scenes); default: the arms' own where all are on one source, else home-built.")] = None,
 ) -> None:
     """Print the paper's tables from the database; --out DIR also writes DIR/index.html, Markdown, CSV, LaTeX and figures."""
     # Imported here, not at the top: the CLI imports this module for --help (docs/architecture.md).
     from ..results.report import build_report, load_arms
-    from ..results.report.claims import claims_report, load_claims
+    from ..results.report.claims import HOME, arms_scene, claims_report, load_claims
     from ..results.report.drill import episode_drill
     from ..results.report.files import ArmSelection, prepare_dir, write_report
     from ..results.report.provenance import report_provenance
@@ -51,6 +51,9 @@ def report(
     arms = load_arms(store, workcell=workcell, policy=policy, run=run)
     if not any(a.n for a in arms):
         raise StoreError("no finished episodes match; check --workcell, --policy and --run (twoterm sql \"SELECT * FROM arm_summary\")")
+    if scenes is None and (scenes := arms_scene(arms, claims_set)) is not None:
+        say(f"note: the claims table reads the {scenes} workcells, the only scene source these arms are on "
+            f"(--scenes {HOME} for the home-built ones)", console=err)
     a_m = (20.0 if allowance is None else allowance) / 1000.0
     tables = build_report(arms, a_m, None if allowance is None else a_m)
     if out_dir is not None:

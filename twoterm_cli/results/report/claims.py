@@ -226,6 +226,13 @@ def scene_of(c) -> str:
     return _source(stored_spec(c))  # an arm stored before its content was kept: the built-in of its name
 
 
+def arms_scene(arms, claims: ClaimSet) -> str | None:
+    """Return the scene source to read ``claims`` in when none is asked for: the arms' own, where every arm is on
+    one source's workcells and the claims map to it (a paper-libero database); else None, the home-built default."""
+    got = {scene_of(a.config) for a in arms}
+    return next(iter(got)) if len(got) == 1 and HOME not in got and next(iter(got)) in claims.scenes else None
+
+
 def _source(spec) -> str:
     return "libero" if spec is not None and spec.libero is not None else HOME
 
