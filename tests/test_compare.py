@@ -142,7 +142,7 @@ def test_a_tiny_step_perturbation_is_numerically_different_with_the_same_outcome
     assert first.verdict == "numerically different, same outcomes" and first.identical == EPISODES - 1
     assert first.columns_differ == ("steps.payload_x_m",) and first.success_b + first.success_c == 0
     assert second.verdict == "identical"
-    assert [(x.db, x.label, x.episodes) for x in ag.only] == [("B", "two_site, 50 mm, hold", 0)]
+    assert [(x.db, x.label, x.episodes) for x in ag.only] == [("B", "Two-site, 50 mm, hold", 0)]
     code, out = _cli("compare", dbs / "a.db", b, "--format", "json")
     doc = json.loads(out[: out.rindex("}") + 1])
     assert code == 1 and doc["verdicts"]["numerically different, same outcomes"] == 1 and doc["only"][0]["db"] == "B"

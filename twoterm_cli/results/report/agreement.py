@@ -38,6 +38,7 @@ from sqlalchemy import Connection, Engine, text
 from ...arms import ArmConfig
 from ...errors import InputError, StoreError
 from ..stats import mcnemar_exact
+from .tables import arm_label
 from ...store.engine import database_url, display_url, head_revision, open_engine, probe, wrap_db_errors
 from ...store.models import Episode, PredicateActivation, Step, StepClearance
 from ...store.provenance import by_build
@@ -263,7 +264,7 @@ def check_arm_tokens(tokens: Iterable[str]) -> tuple[str, ...]:
 
 def _lone(db: str, a: dict) -> LoneArm:
     c: ArmConfig = a["config"]
-    return LoneArm(db, a["id"], a["hash"], c.workcell, c.policy, c.label(), a["episodes"])
+    return LoneArm(db, a["id"], a["hash"], c.workcell, c.policy, arm_label(c), a["episodes"])
 
 
 # -- one arm ---------------------------------------------------------------------
@@ -344,7 +345,7 @@ def _compare_arm(ca: Connection, cb: Connection, a: dict, b: dict, allowance_m: 
              if ep_a[s][i_tight] is not None and ep_b[s][i_tight] is not None]
     c: ArmConfig = a["config"]
     return ArmAgreement(
-        config_hash=a["hash"], workcell=c.workcell, policy=c.policy, label=c.label(), arm_a=a["id"], arm_b=b["id"],
+        config_hash=a["hash"], workcell=c.workcell, policy=c.policy, label=arm_label(c), arm_a=a["id"], arm_b=b["id"],
         seeds_a=len(ep_a), seeds_b=len(ep_b), common=len(common), identical=len(common) - len(differ),
         outcome_pairs=len(ok), success_b=sb, success_c=sc, p_success=mcnemar_exact(sb, sc), hazard_b=hb, hazard_c=hc,
         p_hazard=mcnemar_exact(hb, hc), max_tightest_diff_m=max(diffs) if diffs else None,

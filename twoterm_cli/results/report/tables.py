@@ -201,7 +201,11 @@ def fallback_label(c: ArmConfig, headline: bool = False) -> str:
 
 
 def filter_label(a: ArmData) -> str:
-    c = a.config
+    return arm_label(a.config)
+
+
+def arm_label(c: ArmConfig) -> str:
+    """Return the arm's filter in words: predicate, margins, the fallback with each parameter off its default, noise."""
     if not c.filtered:
         return "No filter"
     text = label(c.predicate)
