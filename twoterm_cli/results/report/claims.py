@@ -53,7 +53,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from ..._resources import protocols_dir
+from ..._resources import protocols_dir, workcells_dir
 from ...errors import InputError, TwotermError, suggest
 from ...filter.registry import FALLBACKS, PREDICATES, fallback as fallback_entry
 from ..stats import paired, wilson
@@ -385,11 +385,11 @@ def _builtin_spec(name: str):
     import tomllib
     from types import SimpleNamespace
 
-    from ...workcells.spec import _builtin_dir, builtin_names
+    from ...workcells.spec import builtin_names
 
     if name not in builtin_names():
         return None
-    data = tomllib.loads((_builtin_dir() / f"{name}.toml").read_text(encoding="utf-8"))
+    data = tomllib.loads((workcells_dir() / f"{name}.toml").read_text(encoding="utf-8"))
     return SimpleNamespace(condition=data.get("condition"), libero=data.get("libero"))
 
 
