@@ -38,7 +38,9 @@ class RichProgress:
         self.bar.advance(self.task)
         t = self.bar.tasks[0]
         elapsed = t.elapsed or 1e-9
-        self.bar.update(self.task, rate=f"{(t.completed - self._start_done) / elapsed:.2f} ep/s", arm=arm.label())
+        from ..results.report.tables import arm_label  # the report's words: fallback parameters off their defaults too
+
+        self.bar.update(self.task, rate=f"{(t.completed - self._start_done) / elapsed:.2f} ep/s", arm=arm_label(arm))
 
 
 class StudyProgress(RichProgress):

@@ -9,6 +9,7 @@ from pathlib import Path
 from ...errors import InputError
 from ...store import Store
 from ...workcells.camera import CAMERAS, camera_view
+from ..report.tables import arm_label
 from .compose import annotated_frames, key_frames, side_by_side, write_mp4, write_strip
 from .resim import (FPS, RenderDependencyMissing, RenderMismatch, Rendered, StoredEpisode, check_match, find_arm,
                     load_episode, nearest_module, render_arm, simulate)
@@ -70,10 +71,10 @@ def render_video(store: Store, arm: str, seed: int, out: Path, side_by_side_arm:
             rd = simulate(st.arm, seed, width, height, workcells, view)
             check_match(st, rd.record)
             render_s += rd.sim_s
-            title = f"arm {st.arm_id}: {st.arm.label()}  seed {seed}"
+            title = f"arm {st.arm_id}: {arm_label(st.arm)}  seed {seed}"
             columns.append(annotated_frames(rd.frames, rd.record, title, allowance_m))
             records.append(rd.record)
-            arms.append((st.arm_id, st.arm.label()))
+            arms.append((st.arm_id, arm_label(st.arm)))
     finally:
         if own:
             for wc in workcells.values():
