@@ -270,3 +270,5 @@ def test_a_database_of_libero_arms_reads_the_claims_in_the_libero_scenes_by_defa
     assert "libero scenes" in md and "-0.400 [" in md
     r = CliRunner().invoke(app, ["claims", "paper", "--db", str(both[0])], env=env)  # mixed: home-built, no note
     assert r.exit_code == 0 and "-0.450 [" in r.output and "note:" not in r.output
+    r = CliRunner().invoke(app, ["report", "--db", str(db)], env=env)  # no --out: no claims table, so no note
+    assert r.exit_code == 0 and "note: the claims" not in r.output, r.output

@@ -51,7 +51,7 @@ def report(
     arms = load_arms(store, workcell=workcell, policy=policy, run=run)
     if not any(a.n for a in arms):
         raise StoreError("no finished episodes match; check --workcell, --policy and --run (twoterm sql \"SELECT * FROM arm_summary\")")
-    if scenes is None and (scenes := arms_scene(arms, claims_set)) is not None:
+    if out_dir is not None and scenes is None and (scenes := arms_scene(arms, claims_set)) is not None:  # claims: --out only
         say(f"note: the claims table reads the {scenes} workcells, the only scene source these arms are on "
             f"(--scenes {HOME} for the home-built ones)", console=err)
     a_m = (20.0 if allowance is None else allowance) / 1000.0
