@@ -230,7 +230,8 @@ def arms_scene(arms, claims: ClaimSet) -> str | None:
     """Return the scene source to read ``claims`` in when none is asked for: the arms' own, where every arm is on
     one source's workcells and the claims map to it (a paper-libero database); else None, the home-built default."""
     got = {scene_of(a.config) for a in arms}
-    return next(iter(got)) if len(got) == 1 and HOME not in got and next(iter(got)) in claims.scenes else None
+    only = got.pop() if len(got) == 1 else None
+    return only if only in claims.scenes else None  # HOME is never a scenes table
 
 
 def _source(spec) -> str:
